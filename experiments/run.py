@@ -1,0 +1,190 @@
+"""One run: simulate a scenario, fit it, evaluate against the truth. The unit of every sweep.
+
+``run_one(spec)`` is pure: the same spec gives the same row (apart from the timing columns).
+It never raises for a failed run; the row then has ``status = "error"`` and the message.
+
+Command line (prints one JSON object on stdout)::
+
+    python -m experiments.run --scenario paper --seed 3 --method paper --json
+    python -m experiments.run --scenario my.toml --set dvl.rate_hz=10 --fit position_elements=8
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+import sys
+import time
+import tomllib
+from collections.abc import Mapping
+from typing import Any
+
+SPEC_KEYS = ("scenario", "scenario_overrides", "method", "method_overrides", "seed")
+
+# Methods whose fit reads the multibeam. Every other method runs on a DVL-only simulation, which
+# records exactly the same DVL and nav data (each sensor has its own random stream).
+_MULTIBEAM_METHODS: frozenset[str] = frozenset()
+
+
+def normalise_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """Fill defaults and check the spec's own keys (not their values)."""
+    unknown = sorted(set(spec) - set(SPEC_KEYS))
+    if unknown:
+        raise ValueError(f"run spec has unknown key(s) {unknown}; allowed: {list(SPEC_KEYS)}")
+    out = {
+        "scenario": str(spec.get("scenario", "paper")),
+        "scenario_overrides": dict(spec.get("scenario_overrides") or {}),
+        "method": str(spec.get("method", "paper")),
+        "method_overrides": dict(spec.get("method_overrides") or {}),
+        "seed": spec.get("seed", 0),
+    }
+    if not isinstance(out["seed"], int) or isinstance(out["seed"], bool) or out["seed"] < 0:
+        raise ValueError(f"run spec key 'seed' = {out['seed']!r}: must be an integer >= 0")
+    return out
+
+
+def _build(spec: dict[str, Any]):
+    from estimator import method_preset
+    from icesim.scenario import load
+
+    scenario = load(spec["scenario"]).with_overrides(spec["scenario_overrides"])
+    config = method_preset(spec["method"]).replace(**spec["method_overrides"])
+    return scenario, config
+
+
+def validate_spec(spec: Mapping[str, Any]) -> None:
+    """Raise (ValueError or a subclass: ScenarioError, EstimatorError) naming the bad key and
+    value. Cheap: builds the configurations, simulates nothing."""
+    _build(normalise_spec(spec))
+
+
+@functools.lru_cache(maxsize=8)
+def _simulate_cached(scenario_toml: str, seed: int):
+    from icesim import simulate
+    from icesim.scenario import from_toml
+
+    return simulate(from_toml(scenario_toml), seed)
+
+
+def _flat_overrides(prefix: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
+    flat = {}
+    for key, value in overrides.items():
+        flat[f"{prefix}.{key}"] = json.dumps(value) if isinstance(value, list | tuple | dict) else value
+    return flat
+
+
+def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """Simulate, fit and evaluate one (scenario, method, seed). Returns one flat row."""
+    spec = normalise_spec(spec)
+    row: dict[str, Any] = {
+        "scenario": spec["scenario"],
+        "method": spec["method"],
+        "seed": spec["seed"],
+        "scenario_overrides": json.dumps(spec["scenario_overrides"], sort_keys=True),
+        "method_overrides": json.dumps(spec["method_overrides"], sort_keys=True),
+        **_flat_overrides("scenario", spec["scenario_overrides"]),
+        **_flat_overrides("fit", spec["method_overrides"]),
+        "status": "error",
+        "error": "",
+        "simulate_seconds": float("nan"),
+        "fit_seconds": float("nan"),
+    }
+    try:
+        from estimator import fit
+        from experiments.metrics import evaluate
+
+        scenario, config = _build(spec)
+        if spec["method"] not in _MULTIBEAM_METHODS:
+            scenario = scenario.with_overrides({"multibeam.enabled": False})
+        start = time.perf_counter()
+        survey, truth = _simulate_cached(scenario.to_toml(), spec["seed"])
+        row["simulate_seconds"] = time.perf_counter() - start
+        start = time.perf_counter()
+        estimate = fit(survey, config)
+        row["fit_seconds"] = time.perf_counter() - start
+        row.update(evaluate(estimate, truth))
+        diagnostics = getattr(estimate, "diagnostics", None)
+        if diagnostics is not None:
+            for name in ("outer_iterations", "inner_solves", "converged"):
+                if hasattr(diagnostics, name):
+                    row[name] = getattr(diagnostics, name)
+            warnings = getattr(diagnostics, "warnings", ())
+            row["warnings"] = "; ".join(map(str, warnings))
+        row["status"] = "ok"
+    except Exception as exc:  # a failed run is a result, not a crash
+        row["status"] = "error"
+        row["error"] = f"{type(exc).__name__}: {exc}"
+    return row
+
+
+def json_safe(row: Mapping[str, Any]) -> dict[str, Any]:
+    """The row with numpy scalars made plain and NaN/inf made null, so that it is strict JSON."""
+    out: dict[str, Any] = {}
+    for key, value in row.items():
+        if hasattr(value, "item"):
+            value = value.item()
+        if isinstance(value, float) and not math.isfinite(value):
+            value = None
+        out[key] = value
+    return out
+
+
+def _parse_assignments(items: list[str], what: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"{what} {item!r}: expected KEY=VALUE")
+        key, text = item.split("=", 1)
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        out[key.strip()] = value
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m experiments.run",
+        description="Simulate one survey, fit it with one method and evaluate the map against the "
+        "truth. Prints one JSON row: the unit that sweeps are built from.",
+    )
+    parser.add_argument("--scenario", default="paper",
+                        help="scenario preset name (see python -m icesim --list-scenarios) or TOML path")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the survey (default 0)")
+    parser.add_argument("--method", default="paper",
+                        help="estimator method preset: paper, baseline, matched, ... (default paper)")
+    parser.add_argument("--set", dest="scenario_set", action="append", default=[],
+                        metavar="KEY=VALUE",
+                        help="override a scenario key, dotted, value as TOML (repeatable), "
+                        "e.g. --set motion.heading_rate_range_deg_h=[24,48]")
+    parser.add_argument("--fit", dest="fit_set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a FitConfig field (repeatable), e.g. --fit position_elements=8")
+    parser.add_argument("--json", action="store_true",
+                        help="print the row as one JSON object (default: a readable summary)")
+    args = parser.parse_args(argv)
+    try:
+        spec = {
+            "scenario": args.scenario,
+            "seed": args.seed,
+            "method": args.method,
+            "scenario_overrides": _parse_assignments(args.scenario_set, "--set"),
+            "method_overrides": _parse_assignments(args.fit_set, "--fit"),
+        }
+        validate_spec(spec)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    row = run_one(spec)
+    if args.json:
+        print(json.dumps(json_safe(row), allow_nan=False))
+    else:
+        for key, value in row.items():
+            print(f"{key:>20s}: {value}")
+    return 0 if row["status"] == "ok" else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
