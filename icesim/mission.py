@@ -1,6 +1,7 @@
 """The AUV's wall-following loop around the iceberg, expressed in the iceberg frame b.
 
-The path is the waterline outline offset outward by ``vehicle.standoff_m`` (shapely buffer),
+The path is the waterline outline offset outward by ``vehicle.standoff_m`` (shapely buffer; concave
+bends are rounded to a turning radius of at least the stand-off by a morphological closing),
 smoothed into a periodic C2 cubic B-spline (scipy ``splprep(per=1)``) and reparameterised by arc
 length, so the vehicle's heading has no corners. The vehicle runs clockwise seen from above
 (increasing bearing, ice on its starboard side +y_v) at ``vehicle.speed_m_s`` relative to the ice,
@@ -45,12 +46,16 @@ class Mission:
     def from_outline(cls, outline: shapely.Polygon, vehicle: Vehicle, clock_hz: float) -> Mission:
         """Build the loop. ``duration_s`` is (loop + overlap)/speed rounded up to a whole number of
         ``clock_hz`` periods (the overlap grows by less than speed/clock_hz metres)."""
-        ring = shapely.Polygon(outline_xy(outline)).buffer(vehicle.standoff_m, quad_segs=32)
+        # Morphological closing: out by standoff + r, back in by r, so concave bends have a turning
+        # radius >= r = standoff (an AUV cannot follow a cusp); convex ones have >= standoff.
+        r = vehicle.standoff_m
+        ring = (shapely.Polygon(outline_xy(outline)).buffer(vehicle.standoff_m + r, quad_segs=32)
+                .buffer(-r, quad_segs=32))
         xy = outline_xy(ring)
         closed = np.vstack([xy, xy[:1]])
         seg = np.hypot(*np.diff(closed, axis=0).T)
         s_cum = np.concatenate([[0.0], np.cumsum(seg)])
-        n = max(64, int(math.ceil(s_cum[-1] / _SAMPLE_SPACING_M)))
+        n = max(64, math.ceil(s_cum[-1] / _SAMPLE_SPACING_M))
         s_new = np.linspace(0.0, s_cum[-1], n, endpoint=False)
         pts = np.column_stack([np.interp(s_new, s_cum, closed[:, 0]), np.interp(s_new, s_cum, closed[:, 1])])
         start = int(np.argmax(pts[:, 0]))  # start at the northernmost point

@@ -63,14 +63,14 @@ def make_outline(iceberg: Iceberg) -> shapely.Polygon:
     q0 = _quotient(0.0, theta, f)
     alpha = 0.0
     if target < q0:
-        lo, q_lo = 0.0, q0
+        lo = 0.0
         hi = 0.05
         # The unit-normalised series keeps r within exp(±α); α ≤ 6 still resolves at N_VERTICES.
         while hi <= 6.0:
             q_hi = _quotient(hi, theta, f)
             if q_hi < target:
                 break
-            lo, q_lo = hi, q_hi
+            lo = hi
             hi *= 1.25
         else:
             raise ScenarioError(

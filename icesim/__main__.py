@@ -1,0 +1,120 @@
+"""Command line: simulate a scenario to a NetCDF survey (and its truth file).
+
+    python -m icesim --scenario paper --seed 0 --out survey.nc
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+EPILOG = """\
+outputs:
+  OUT              the survey (NetCDF-4; groups /nav, /dvl, /multibeam) - what the vehicle recorded
+  OUT.truth.nc     the ground truth (group /truth): outline, keel mesh, iceberg motion, true vehicle
+                   path, true ensonified points. The estimator never reads it.
+
+examples:
+  python -m icesim --list-scenarios
+  python -m icesim --scenario small --seed 3 --out /tmp/small.nc
+  python -m icesim --scenario paper --set dvl.rate_hz=10 --set 'motion.heading_rate_range_deg_h=[10, 20]'
+  python -m icesim --scenario paper --write-scenario my.toml     # edit, then --scenario my.toml
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m icesim",
+        description="Simulate an AUV circumnavigating a drifting, rotating iceberg: INS with GPS "
+                    "fixes, a side-looking DVL and a multibeam sonar. Writes a survey file and a "
+                    "separate truth file.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", default="paper",
+                   help="preset name (see --list-scenarios) or path to a scenario TOML file "
+                        "(default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="integer seed of the random streams (motion, nav, dvl, multibeam); the same "
+                        "scenario and seed give the same survey bit for bit (default: %(default)s)")
+    p.add_argument("--out", default="survey.nc",
+                   help="survey output path; the truth goes next to it as <stem>.truth.nc "
+                        "(default: %(default)s)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one scenario key with a dotted name, value parsed as TOML, e.g. "
+                        "--set vehicle.speed_m_s=2.0 or --set 'motion.speed_range_m_s=[0.05, 0.1]'; "
+                        "repeatable")
+    p.add_argument("--noise-free", action="store_true",
+                   help="switch off every noise source (INS drift, DVL and multibeam noise)")
+    p.add_argument("--list-scenarios", action="store_true",
+                   help="print the preset scenarios with one-line descriptions and exit")
+    p.add_argument("--write-scenario", metavar="FILE.toml",
+                   help="write the resolved scenario (preset + --set overrides) as TOML and exit")
+    return p
+
+
+def _parse_overrides(items: list[str]) -> dict:
+    import tomllib
+
+    from icesim.scenario import ScenarioError
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ScenarioError(f"--set {item!r}: expected KEY=VALUE, e.g. dvl.rate_hz=10")
+        try:
+            out[key] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            # bare words (e.g. --set dvl.noise_model=physical) are taken as strings
+            out[key] = value.strip()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+
+    from pathlib import Path
+
+    from estimator.errors import SurveyError
+    from icesim.scenario import ScenarioError, list_presets, load
+
+    try:
+        if args.list_scenarios:
+            for name, doc in list_presets().items():
+                print(f"{name:16s} {doc}")
+            return 0
+        scenario = load(args.scenario)
+        if args.overrides:
+            scenario = scenario.with_overrides(_parse_overrides(args.overrides))
+        if args.write_scenario:
+            Path(args.write_scenario).write_text(scenario.to_toml(), encoding="utf-8")
+            print(f"wrote {args.write_scenario}")
+            return 0
+
+        import numpy as np
+
+        from icesim.simulate import simulate, total_rotation_deg
+        from icesim.survey import truth_path_for, write_survey, write_truth
+
+        survey, truth = simulate(scenario, args.seed, noise_free=args.noise_free)
+        out = Path(args.out)
+        write_survey(survey, out)
+        truth_out = write_truth(truth, truth_path_for(out))
+        drift = float(np.linalg.norm(truth.motion_pos_ned_m[-1] - truth.motion_pos_ned_m[0]))
+        if survey.multibeam is not None:
+            mb = survey.multibeam
+            mb_text = f"multibeam {mb.t_s.size} pings/{int(np.isfinite(mb.range_m).sum())} valid beams"
+        else:
+            mb_text = "multibeam off"
+        print(f"{scenario.name} seed {args.seed}: duration {truth.attrs['duration_s']:.1f} s, "
+              f"distance {truth.attrs['distance_m']:.1f} m, DVL {survey.dvl.t_s.size} pings, {mb_text}, "
+              f"iceberg rotation {total_rotation_deg(truth):.2f} deg, drift {drift:.1f} m "
+              f"-> {out}, {truth_out}")
+        return 0
+    except (ScenarioError, SurveyError, OSError) as exc:
+        print(f"python -m icesim: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,82 @@
+"""INS dead reckoning with GPS fixes at the start and end and linear back-smoothing (frame I, NED).
+
+Horizontal INS velocity error: v_err(t) = b + w(t), with b a constant bias of random direction and
+w an Ornstein–Uhlenbeck process (correlation time ``OU_TIME_S``, stationary σ comparable to |b|).
+The raw position error is e(t) = ∫₀ᵗ v_err (trapezoidal at the nav clock), then both are scaled so
+that |e(T)| = drift_fraction × distance travelled (the vehicle's inertial path length) exactly.
+GPS fixes at t = 0 and t = T are exact. Back-smoothing: e_s(t) = e(t) − (t/T) e(T), zero at both
+fixes; the recorded velocity error is v_err − e(T)/T, the derivative of e_s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from estimator.survey import NavRecord
+
+OU_TIME_S = 600.0
+
+
+@dataclass(frozen=True)
+class NavError:
+    """Raw INS error at the nav times: velocity error (n, 3) m/s and position error (n, 3) m."""
+
+    vel_err_ned_m_s: np.ndarray
+    pos_err_ned_m: np.ndarray
+
+    @property
+    def end_error_ned_m(self) -> np.ndarray:
+        return self.pos_err_ned_m[-1]
+
+
+def path_length_m(t_s: np.ndarray, vel_ned_m_s: np.ndarray) -> float:
+    """∫|ẋ_v| dt, trapezoidal."""
+    speed = np.linalg.norm(vel_ned_m_s, axis=-1)
+    return float(np.sum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t_s)))
+
+
+def draw_nav_error(t_s: np.ndarray, distance_m: float, drift_fraction: float,
+                   rng: np.random.Generator, enabled: bool = True) -> NavError:
+    """Draw the INS error at ``t_s`` (uniform clock starting at 0). Disabled → zeros."""
+    n = t_s.size
+    vel = np.zeros((n, 3))
+    # Draw unconditionally so the stream's use does not depend on the switches.
+    bias_dir = rng.uniform(0.0, 2.0 * math.pi)
+    xi = rng.standard_normal((n, 2))
+    if enabled and drift_fraction > 0:
+        # Exact OU discretisation on the uniform clock: w_k = a w_{k-1} + sqrt(1 - a²) ξ_k.
+        a = math.exp(-float(t_s[1] - t_s[0]) / OU_TIME_S)
+        drive = math.sqrt(1.0 - a * a) * xi
+        drive[0] = xi[0]  # start in the stationary distribution (unit σ per axis)
+        w = lfilter([1.0], [1.0, -a], drive, axis=0)
+        vel[:, :2] = np.array([math.cos(bias_dir), math.sin(bias_dir)]) + w
+    pos = np.zeros((n, 3))
+    pos[1:] = np.cumsum(0.5 * (vel[1:] + vel[:-1]) * np.diff(t_s)[:, None], axis=0)
+    end = float(np.linalg.norm(pos[-1]))
+    if enabled and drift_fraction > 0 and end > 0:
+        scale = drift_fraction * distance_m / end
+        vel *= scale
+        pos *= scale
+    return NavError(vel, pos)
+
+
+def make_nav_record(t_s: np.ndarray, true_pos_ned_m: np.ndarray, true_vel_ned_m_s: np.ndarray,
+                    rpy_rad: np.ndarray, error: NavError, drift_fraction: float) -> NavRecord:
+    """The recorded navigation: back-smoothed position and velocity, raw position, exact fixes."""
+    big_t = t_s[-1] - t_s[0]
+    end = error.end_error_ned_m
+    frac = ((t_s - t_s[0]) / big_t)[:, None]
+    pos_s = true_pos_ned_m + error.pos_err_ned_m - frac * end
+    pos_s[0], pos_s[-1] = true_pos_ned_m[0], true_pos_ned_m[-1]
+    vel = true_vel_ned_m_s + error.vel_err_ned_m_s - end / big_t
+    return NavRecord(
+        t_s=t_s, pos_ned_m=pos_s, vel_ned_m_s=vel, rpy_rad=rpy_rad,
+        pos_raw_ned_m=true_pos_ned_m + error.pos_err_ned_m,
+        gps_t_s=np.array([t_s[0], t_s[-1]]),
+        gps_pos_ned_m=np.stack([true_pos_ned_m[0], true_pos_ned_m[-1]]),
+        drift_fraction=float(drift_fraction),
+    )

@@ -1,0 +1,65 @@
+"""DVL noise statistics: the paper's displacement noise and the physical model, as stated."""
+
+import functools
+
+import numpy as np
+import pytest
+
+from icesim.scenario import preset
+from icesim.sensors import simulate_dvl
+from icesim.simulate import build_world, streams
+
+
+@functools.cache
+def _world():
+    return build_world("small", 5)
+
+
+def _dvl(**overrides):
+    sc = preset("small").with_overrides({f"dvl.{k}": v for k, v in overrides.items()})
+    world = _world()
+    args = (sc.dvl, world.mission, world.motion, world.mesh)
+    noisy = simulate_dvl(*args, streams(5)["dvl"], noise=True)
+    return sc.dvl, noisy
+
+
+def test_paper_model_displacement_sigma_is_the_fraction_of_distance():
+    cfg, res = _dvl(noise_block_s=2.0, displacement_noise_fraction=0.01)
+    rec = res.record
+    dt = 1.0 / cfg.rate_hz
+    block = np.floor(rec.t_s / cfg.noise_block_s).astype(int)
+    full = np.bincount(block) == round(cfg.noise_block_s * cfg.rate_hz)
+    du = rec.vel_v_m_s - res.clean_vel_v_m_s
+    err = np.stack([np.bincount(block, du[:, a] * dt) for a in range(3)], axis=1)
+    dist = np.bincount(block, np.linalg.norm(res.clean_vel_v_m_s, axis=1) * dt)
+    ratio = (err / dist[:, None])[full]
+    assert ratio.size > 500
+    assert np.std(ratio) == pytest.approx(cfg.displacement_noise_fraction, rel=0.10)
+    assert abs(np.mean(ratio)) < 4 * cfg.displacement_noise_fraction / np.sqrt(ratio.size)
+    np.testing.assert_array_equal(rec.range_v_m, res.clean_range_v_m)  # range_noise_m = 0
+
+
+def test_physical_model_white_noise_and_scale_factor():
+    cfg, res = _dvl(noise_model="physical", velocity_noise_m_s=0.01, scale_factor_sigma=0.002,
+                    range_noise_m=0.05)
+    rec = res.record
+    u, un = res.clean_vel_v_m_s, rec.vel_v_m_s
+    scale = np.sum(u * un) / np.sum(u * u)  # least-squares scale factor 1 + s
+    resid = un - scale * u
+    assert np.std(resid, axis=0) == pytest.approx([0.01] * 3, rel=0.1)
+    assert abs(scale - 1) < 5 * cfg.scale_factor_sigma
+    dr = rec.range_v_m[:, 1] - res.clean_range_v_m[:, 1]
+    assert np.std(dr) == pytest.approx(0.05, rel=0.1)
+    np.testing.assert_array_equal(rec.range_v_m[:, [0, 2]], 0.0)  # along the beam only
+
+
+def test_noise_disabled_gives_clean_records():
+    _, res = _dvl(noise_enabled=False)
+    np.testing.assert_array_equal(res.record.vel_v_m_s, res.clean_vel_v_m_s)
+
+
+def test_dvl_miss_is_a_clear_scenario_error():
+    from icesim.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"DVL ping 0 .*dvl\.max_range_m = 5\.0"):
+        _dvl(max_range_m=5.0)
