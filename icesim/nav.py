@@ -1,7 +1,11 @@
 """INS dead reckoning with GPS fixes at the start and end and linear back-smoothing (frame I, NED).
 
-Horizontal INS velocity error: v_err(t) = b + w(t), with b a constant bias of random direction and
-w an Ornstein–Uhlenbeck process (correlation time ``OU_TIME_S``, stationary σ comparable to |b|).
+Horizontal INS velocity error: v_err(t) = b + S(t) + w(t): a constant bias b of random direction, a
+Schuler oscillation S (the 84.4-min eigenmode of every inertial navigator; amplitude
+``nav.schuler_ratio`` × |b|, random phase) and an Ornstein–Uhlenbeck part w (correlation time
+``nav.error_correlation_s``, stationary σ per axis ``nav.random_error_ratio`` × |b|). The bias alone
+is removed exactly by the linear back-smoothing; the rest is what the smoothed navigation keeps
+(Fig. 2's "after fixing" curve).
 The raw position error is e(t) = ∫₀ᵗ v_err (trapezoidal at the nav clock), then both are scaled so
 that |e(T)| = drift_fraction × distance travelled (the vehicle's inertial path length) exactly.
 GPS fixes at t = 0 and t = T are exact. Back-smoothing: e_s(t) = e(t) − (t/T) e(T), zero at both
@@ -17,8 +21,6 @@ import numpy as np
 from scipy.signal import lfilter
 
 from estimator.survey import NavRecord
-
-OU_TIME_S = 600.0
 
 
 @dataclass(frozen=True)
@@ -39,21 +41,35 @@ def path_length_m(t_s: np.ndarray, vel_ned_m_s: np.ndarray) -> float:
     return float(np.sum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t_s)))
 
 
+SCHULER_PERIOD_S = 2 * math.pi * math.sqrt(6.371e6 / 9.81)  # 84.4 min
+
+
 def draw_nav_error(t_s: np.ndarray, distance_m: float, drift_fraction: float,
-                   rng: np.random.Generator, enabled: bool = True) -> NavError:
-    """Draw the INS error at ``t_s`` (uniform clock starting at 0). Disabled → zeros."""
+                   rng: np.random.Generator, enabled: bool = True, *,
+                   schuler_ratio: float = 1.0, random_error_ratio: float = 0.1,
+                   correlation_s: float = 600.0) -> NavError:
+    """Draw the INS error at ``t_s`` (uniform clock starting at 0). Disabled → zeros.
+
+    Horizontal velocity error (per unit bias speed, before the final scaling):
+    ``v_err = b̂ + schuler_ratio · S(t) + random_error_ratio · w(t)`` with b̂ a unit bias of random
+    direction, S a Schuler oscillation (period 84.4 min, random phase per axis, unit amplitude) and
+    w a unit-σ Ornstein–Uhlenbeck process of correlation time ``correlation_s``.
+    """
     n = t_s.size
     vel = np.zeros((n, 3))
     # Draw unconditionally so the stream's use does not depend on the switches.
     bias_dir = rng.uniform(0.0, 2.0 * math.pi)
     xi = rng.standard_normal((n, 2))
+    schuler_phase = rng.uniform(0.0, 2.0 * math.pi, size=2)
     if enabled and drift_fraction > 0:
         # Exact OU discretisation on the uniform clock: w_k = a w_{k-1} + sqrt(1 - a²) ξ_k.
-        a = math.exp(-float(t_s[1] - t_s[0]) / OU_TIME_S)
+        a = math.exp(-float(t_s[1] - t_s[0]) / correlation_s)
         drive = math.sqrt(1.0 - a * a) * xi
         drive[0] = xi[0]  # start in the stationary distribution (unit σ per axis)
         w = lfilter([1.0], [1.0, -a], drive, axis=0)
-        vel[:, :2] = np.array([math.cos(bias_dir), math.sin(bias_dir)]) + w
+        schuler = np.sin(2 * math.pi * t_s[:, None] / SCHULER_PERIOD_S + schuler_phase)
+        vel[:, :2] = (np.array([math.cos(bias_dir), math.sin(bias_dir)]) + schuler_ratio * schuler
+                      + random_error_ratio * w)
     pos = np.zeros((n, 3))
     pos[1:] = np.cumsum(0.5 * (vel[1:] + vel[:-1]) * np.diff(t_s)[:, None], axis=0)
     end = float(np.linalg.norm(pos[-1]))

@@ -15,7 +15,8 @@ is an error)::
     [motion]    speed_range_m_s = [lo, hi], heading_rate_range_deg_h = [lo, hi],
                 drift_direction_deg, variation_period_range_s = [lo, hi]
     [vehicle]   speed_m_s, standoff_m, depth_m, overlap_m
-    [nav]       drift_fraction, rate_hz, noise_enabled
+    [nav]       drift_fraction, rate_hz, noise_enabled, schuler_ratio,
+                random_error_ratio, error_correlation_s
     [dvl]       rate_hz, noise_model = "paper" | "physical", displacement_noise_fraction,
                 velocity_noise_m_s, range_noise_m, scale_factor_sigma, noise_block_s,
                 max_range_m, noise_enabled
@@ -156,10 +157,16 @@ class Nav:
     drift_fraction: float = 0.035  # raw INS end error / distance travelled
     rate_hz: float = 10.0
     noise_enabled: bool = True
+    # The INS velocity error is a constant bias (removed exactly by the back-smoothing), plus a
+    # Schuler oscillation (84.4 min) and an Ornstein–Uhlenbeck part, each sized relative to the bias.
+    schuler_ratio: float = 1.0
+    random_error_ratio: float = 0.1
+    error_correlation_s: float = 600.0
 
     def __post_init__(self) -> None:
         _check_fraction("nav", self, "drift_fraction")
-        _check_positive("nav", self, "rate_hz")
+        _check_positive("nav", self, "rate_hz", "error_correlation_s")
+        _check_positive("nav", self, "schuler_ratio", "random_error_ratio", allow_zero=True)
         _check_bool("nav", self, "noise_enabled")
 
 
@@ -181,7 +188,7 @@ class Dvl:
     velocity_noise_m_s: float = 0.003
     range_noise_m: float = 0.0
     scale_factor_sigma: float = 0.002
-    noise_block_s: float = 10.0
+    noise_block_s: float = 2.0
     max_range_m: float = 200.0
     noise_enabled: bool = True
 

@@ -82,7 +82,10 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
     rpy = mission.rpy_rad(t_nav, motion)
     distance = path_length_m(t_nav, vel)
     err = draw_nav_error(t_nav, distance, sc.nav.drift_fraction, rngs["nav"],
-                         enabled=noise and sc.nav.noise_enabled)
+                         enabled=noise and sc.nav.noise_enabled,
+                         schuler_ratio=sc.nav.schuler_ratio,
+                         random_error_ratio=sc.nav.random_error_ratio,
+                         correlation_s=sc.nav.error_correlation_s)
     nav = make_nav_record(t_nav, pos, vel, rpy, err, sc.nav.drift_fraction)
     timings["nav"] = time.perf_counter() - t0
 

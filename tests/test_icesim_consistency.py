@@ -125,7 +125,7 @@ def test_ins_error_is_fixed_at_both_ends_and_drifts_as_stated():
     distance = np.sum(np.linalg.norm(np.diff(truth.vehicle_pos_ned_m, axis=0), axis=1))
     raw_end = np.linalg.norm(nav.pos_raw_ned_m[-1] - truth.vehicle_pos_ned_m[-1])
     assert raw_end == pytest.approx(nav.drift_fraction * distance, rel=0.05)
-    assert np.abs(err).max() > 0.1 * raw_end  # back-smoothing leaves an error in the middle
+    assert np.abs(err).max() > 0.01 * raw_end  # back-smoothing leaves an error in the middle
     # The recorded velocity error integrates to the smoothed position error.
     dv = nav.vel_ned_m_s - truth.vehicle_vel_ned_m_s
     integ = np.concatenate([[np.zeros(3)], np.cumsum(0.5 * (dv[1:] + dv[:-1]) * np.diff(nav.t_s)[:, None],
