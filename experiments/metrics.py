@@ -78,7 +78,8 @@ def evaluate(estimate: Any, truth: Any) -> dict[str, float | int]:
     ping = np.asarray(estimate.ping_index, dtype=int)
     est_xy = np.asarray(estimate.sounding_b_m)[:, :2]
     true_xy = np.asarray(truth.dvl_point_b_m)[ping, :2]
-    gaps = loop_gaps_m(est_xy, estimate.pair_k, estimate.pair_j, estimate.pair_alpha)
+    pairs = np.asarray(estimate.pairs, dtype=float).reshape(-1, 3)  # columns k, j, α
+    gaps = loop_gaps_m(est_xy, pairs[:, 0].astype(int), pairs[:, 1].astype(int), pairs[:, 2])
     t_s = np.asarray(estimate.t_s)
     heading_err = heading_rmse_rad(estimate.heading_rad(t_s), truth.heading_at(t_s))
     return {
@@ -87,5 +88,5 @@ def evaluate(estimate: Any, truth: Any) -> dict[str, float | int]:
         "loop_gap_rms_m": float(np.sqrt(np.mean(gaps**2))) if gaps.size else float("nan"),
         "heading_rmse_deg": float(np.degrees(heading_err)),
         "n_soundings": int(ping.size),
-        "n_pairs": int(np.asarray(estimate.pair_k).size),
+        "n_pairs": int(pairs.shape[0]),
     }

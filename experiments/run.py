@@ -105,13 +105,11 @@ def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
         estimate = fit(survey, config)
         row["fit_seconds"] = time.perf_counter() - start
         row.update(evaluate(estimate, truth))
-        diagnostics = getattr(estimate, "diagnostics", None)
-        if diagnostics is not None:
-            for name in ("outer_iterations", "inner_solves", "converged"):
-                if hasattr(diagnostics, name):
-                    row[name] = getattr(diagnostics, name)
-            warnings = getattr(diagnostics, "warnings", ())
-            row["warnings"] = "; ".join(map(str, warnings))
+        diagnostics = estimate.diagnostics
+        for name in ("outer_iterations", "inner_solves", "converged", "condition_estimate"):
+            if name in diagnostics:
+                row[name] = diagnostics[name]
+        row["warnings"] = "; ".join(map(str, diagnostics.get("warnings", ())))
         row["status"] = "ok"
     except Exception as exc:  # a failed run is a result, not a crash
         row["status"] = "error"

@@ -1,0 +1,354 @@
+"""``python -m experiments.sweep``: run a grid of (scenario, method, settings) × seeds on Dask.
+
+Every run is :func:`experiments.run.run_one` of one spec: pure and seeded by its spec, so the
+results do not depend on the number of workers or the order in which runs finish.
+
+Usage::
+
+    python -m experiments.sweep                               # the quick grid (grids/quick.toml)
+    python -m experiments.sweep --grid experiments/grids/paper-study.toml --out study/ --report
+    python -m experiments.sweep --grid G.toml --out study/ --resume   # after a crash: finish it
+    python -m experiments.sweep --scheduler tcp://10.0.0.5:8786 ...   # on an existing cluster
+    python -m experiments.sweep --summarize study/                     # tables from the run files
+    python -m experiments.sweep --grid G.toml --dry-run                # check and count, run nothing
+
+Output folder (``--out``, default ``sweep-out/``)::
+
+    runs/<key>.json  one file per finished run, written atomically as it completes; <key> hashes
+                     the spec and the code version (the source of icesim/, estimator/,
+                     experiments/run.py, experiments/metrics.py). --resume skips runs whose file
+                     exists, so a resumed sweep recomputes only what was not finished.
+    runs.parquet     one row per run, in grid order: run_id, code_version, scenario, method, seed,
+                     scenario.<key> and fit.<key> for every swept or fixed key (the preset's value
+                     where a run did not override it), then what run_one returned: the metrics
+                     (rms_warp_m, loop_gap_max_m, ...), fit_seconds, simulate_seconds, status, error
+    summary.csv      long format: study, metric, cell coordinates, median, q25, q75, iqr, counts
+    summary.md       the same as Markdown tables, and the failed runs' messages (also printed
+                     to stdout at the end)
+    manifest.json    grid, seeds, code version, package versions, Python, git commit, times, counts
+    *.png            with --report: heat maps of the median RMS warp over elements × degree, and
+                     box plots of the RMS warp across seeds, per method
+
+Grid format (TOML; every key optional)::
+
+    name = "quick"                  # grid name (default: the file name)
+    description = "..."
+    scenario = "paper"              # preset name or path to a scenario TOML (relative to this
+                                    # file), or a list of them: a swept axis named "scenario"
+    methods = ["paper", "baseline", "matched"]     # estimator presets: the "method" axis
+    seeds = 4                       # number of seeds per configuration ...
+    seed_start = 0                  # ... seeds seed_start .. seed_start + seeds - 1
+
+    [scenario_overrides]            # fixed scenario keys for every run (dotted or nested)
+    "dvl.rate_hz" = 5
+    [scenario_axes]                 # swept scenario keys: key = non-empty list of values
+    "motion.heading_rate_range_deg_h" = [[2.4, 4.8], [24, 48]]
+
+    [method_overrides]              # fixed FitConfig fields (same names as [axes])
+    sounding_interval_s = 10.0
+    [axes]                          # swept FitConfig fields: field = non-empty list of values
+    elements = [2, 4]               # sets position_elements and heading_elements together
+    degree = [3]                    # sets position_degree and heading_degree together
+    # or separately: position_elements, heading_elements, position_degree, heading_degree;
+    # mu2 .. mu5, sigma_position_m, sigma_velocity_m_s, sigma_displacement_fraction,
+    # sigma_loop_m, sigma_center_m, sounding_interval_s, weighting, outer, eq10, pair_source
+
+    [table]                         # layout of the summary tables (defaults shown)
+    rows = [...]                    # default: every swept axis except those in columns
+    columns = ["method"]            # with methods as columns, a "baseline/paper" ratio follows
+
+    [[study]]                       # optional: several studies in one grid. Each takes the keys
+    name = "structure"              # above (name required); tables ([axes], ...) merge key by
+    [study.axes]                    # key over the top-level ones, other keys replace them. The
+    elements = [1, 2, 4, 8]         # union of the studies' runs is run once each.
+
+Axes are crossed (Cartesian product) with each other and with the seeds, except where an axis
+does not apply to a method (see ``experiments.sweep_grid.METHOD_TRAITS``): the baseline has fixed
+1-element degree-1 splines and no A2/A3 objectives, so elements, degrees, μ2, μ3 and their σ do
+not multiply its runs; μ weights act only under ``weighting = "mu"`` (paper, baseline), σ only
+under ``"sigma"`` (matched). In the tables such a run fills every row of its column.
+
+Before any run starts, every expanded spec goes through ``experiments.run.validate_spec``; an
+unknown key, an empty axis or a bad value stops the sweep with a message naming it (exit code 2).
+A run that fails is recorded with ``status = "error"`` and its message; the sweep goes on and
+the summary counts the failures (exit code 0 all the same).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from experiments.sweep_grid import Grid, GridError, Run, load_grid, parse_grid, validate_grid
+
+GRIDS_DIR = Path(__file__).resolve().parent / "grids"
+DEFAULT_GRID = GRIDS_DIR / "quick.toml"
+DEFAULT_OUT = Path("sweep-out")
+
+Progress = Callable[[Mapping[str, Any]], None]
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """Where and how to run a sweep."""
+
+    out: Path = DEFAULT_OUT
+    workers: int | None = None  # None: one per core; 0: in this process, no Dask
+    scheduler: str | None = None  # address of an existing Dask scheduler
+    resume: bool = False
+    report: bool = False
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep did and where its outputs are."""
+
+    out: Path
+    total: int
+    skipped: int
+    computed: int
+    counts: Mapping[str, int]
+    markdown: str
+    files: tuple[Path, ...] = field(default=())
+
+
+def plan(grid: Grid, out: Path, *, resume: bool, version: str) -> tuple[list[tuple[str, Run]], list[str]]:
+    """``(key, run)`` of every distinct run, and the keys already finished (skipped if resuming)."""
+    from experiments.sweep_store import finished_keys, run_key
+
+    keyed = [(run_key(run.spec, version), run) for run in grid.runs()]
+    done = finished_keys(out) if resume else set()
+    return keyed, [key for key, _ in keyed if key in done]
+
+
+def run_sweep(grid: Grid, options: SweepOptions = SweepOptions(), *,
+              run_fn: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None,
+              validate_spec: Callable[[Mapping[str, Any]], None] | None = None,
+              on_start: Callable[[int, int], None] | None = None,
+              progress: Progress | None = None) -> SweepResult:
+    """Validate the grid, run what is not finished, write every output, and return a summary.
+
+    ``run_fn`` (default ``experiments.run.run_one``) must be importable by the workers.
+    ``on_start(total, skipped)`` is called once before the first run, ``progress(row)`` after each.
+    Raises :class:`GridError` (before any work) if the grid is bad.
+    """
+    from experiments import sweep_exec, sweep_store
+
+    validate_grid(grid, validate_spec)
+    out = Path(options.out)
+    version = sweep_store.code_version()
+    keyed, skipped = plan(grid, out, resume=options.resume, version=version)
+    skip = set(skipped)
+    todo = [(key, run.spec) for key, run in keyed if key not in skip]
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = {
+        "tool": "python -m experiments.sweep",
+        "grid_source": grid.source,
+        "grid_base_dir": grid.base_dir,
+        "grid_name": grid.name,
+        "grid": dict(grid.raw),
+        "studies": {s.name: {"seeds": list(s.seeds), "rows": list(s.rows), "columns": list(s.columns)}
+                    for s in grid.studies},
+        "code_version": version,
+        **sweep_store.environment(),
+        "started_at": sweep_store.now(),
+        "finished_at": None,
+        "resume": options.resume,
+        "total_runs": len(keyed),
+        "skipped": len(skipped),
+        "computed": 0,
+    }
+    sweep_store.write_manifest(out, manifest)
+    if on_start is not None:
+        on_start(len(keyed), len(skipped))
+    spec_of = dict(todo)
+    computed = 0
+
+    def on_done(key: str, row: Mapping[str, Any], wall_seconds: float | None) -> None:
+        nonlocal computed
+        sweep_store.write_run(out, key, version, spec_of[key], row, wall_seconds)
+        computed += 1
+        if progress is not None:
+            progress(row)
+
+    where = sweep_exec.run_all(todo, on_done, run_fn=run_fn, workers=options.workers,
+                               scheduler=options.scheduler)
+    result = summarize(out, grid=grid, version=version, report=options.report)
+    manifest.update({"finished_at": sweep_store.now(), "computed": computed, "execution": where,
+                     "counts": dict(result.counts)})
+    sweep_store.write_manifest(out, manifest)
+    return SweepResult(out, len(keyed), len(skipped), computed, result.counts, result.markdown,
+                       result.files)
+
+
+def grid_from_manifest(manifest: Mapping[str, Any]) -> Grid:
+    return parse_grid(manifest["grid"], source=manifest.get("grid_source", "<manifest>"),
+                      base_dir=manifest.get("grid_base_dir", "."))
+
+
+def summarize(out: Path, *, grid: Grid | None = None, version: str | None = None,
+              report: bool = False) -> SweepResult:
+    """(Re)build ``runs.parquet``, ``summary.csv`` and ``summary.md`` (and with ``report`` the
+    figures) from the run files in ``out``; the grid defaults to the one in the manifest."""
+    from experiments import sweep_store, sweep_tables
+
+    out = Path(out)
+    if grid is None:
+        try:
+            manifest = sweep_store.read_manifest(out)
+        except (OSError, ValueError) as exc:
+            raise GridError(f"{out}: no readable manifest.json ({exc}); is this a sweep folder?") from exc
+        grid = grid_from_manifest(manifest)
+    version = version or sweep_store.code_version()
+    pairs = sweep_tables.pick_records(grid, sweep_store.load_runs(out), version)
+    frame = sweep_tables.runs_frame(pairs)
+    frame.to_parquet(out / "runs.parquet", index=False)
+    summary = sweep_tables.summary_frame(grid, pairs)
+    summary.to_csv(out / "summary.csv", index=False, float_format="%.6g")
+    counts = sweep_tables.status_counts(pairs)
+    text = sweep_tables.markdown(grid, summary, counts, sweep_tables.failure_messages(pairs))
+    (out / "summary.md").write_text(text, encoding="utf-8")
+    files = [out / "runs.parquet", out / "summary.csv", out / "summary.md"]
+    if report:
+        from experiments import sweep_plots
+
+        files += sweep_plots.write_figures(grid, pairs, out)
+    done = counts["ok"] + counts["error"]
+    return SweepResult(out, counts["total"], 0, done, counts, text, tuple(files))
+
+
+# ---- command line ------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m experiments.sweep",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=(
+            "Run a grid of (scenario, method, fit settings) x seeds on Dask, one run_one per spec.\n"
+            "Each finished run is saved at once (OUT/runs/*.json), so an interrupted sweep loses\n"
+            "nothing: rerun it with --resume. At the end the RMS-warp tables (median [IQR] over\n"
+            "seeds, baseline/paper ratio) are written to OUT and printed as Markdown."),
+        epilog=(
+            "examples:\n"
+            "  python -m experiments.sweep                    quick grid, ~1 min on 2 cores\n"
+            "  python -m experiments.sweep --grid experiments/grids/paper-study.toml --out study --report\n"
+            "  python -m experiments.sweep --grid G.toml --out study --resume\n"
+            "  python -m experiments.sweep --summarize study\n\n"
+            "grid format: see experiments/grids/quick.toml (commented) or\n"
+            "  python -c 'import experiments.sweep as s; print(s.__doc__)'\n"
+            "exit codes: 0 done (failed runs are counted, not fatal), 2 bad grid or arguments"),
+    )
+    parser.add_argument("--grid", type=Path, default=None, metavar="FILE.toml",
+                        help=f"grid to run (default: {DEFAULT_GRID.relative_to(GRIDS_DIR.parent.parent)})")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
+                        help="output folder (default: sweep-out/)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="LocalCluster worker processes, one thread each (default: one per core; "
+                        "0 = run in this process without Dask)")
+    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                        help="attach to a running Dask scheduler instead of starting a LocalCluster "
+                        "(its workers must have this project installed)")
+    parser.add_argument("--resume", action="store_true",
+                        help="skip runs whose file already exists in OUT/runs (same spec, same code)")
+    parser.add_argument("--progress", action="store_true",
+                        help="show the progress bar even when stderr is not a terminal")
+    parser.add_argument("--report", action="store_true",
+                        help="also write figures (heat maps, box plots) into OUT")
+    parser.add_argument("--summarize", type=Path, default=None, metavar="DIR",
+                        help="run nothing: rebuild runs.parquet and the tables of a sweep folder from "
+                        "its run files and manifest")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="check the grid and print how many runs it holds; run nothing")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.workers is not None and args.workers < 0:
+        print("error: --workers must be >= 0", file=sys.stderr)
+        return 2
+    try:
+        if args.summarize is not None:
+            result = summarize(args.summarize, report=args.report)
+            print(result.markdown, end="")
+            return 0
+        grid = load_grid(args.grid or DEFAULT_GRID)
+        if args.dry_run:
+            return _dry_run(grid, args.out, args.resume)
+        return _run(grid, args)
+    except GridError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _dry_run(grid: Grid, out: Path, resume: bool) -> int:
+    from experiments.sweep_store import code_version
+
+    runs = validate_grid(grid)
+    keyed, skipped = plan(grid, out, resume=resume, version=code_version())
+    per_study = grid.study_runs()
+    print(f"grid '{grid.name}' ({grid.source}) is valid: {len(runs)} distinct runs")
+    for study in grid.studies:
+        print(f"  study '{study.name}': {len(per_study[study.name])} runs, {len(study.seeds)} seeds, "
+              f"rows {list(study.rows)}, columns {list(study.columns)}")
+    if resume:
+        print(f"  {len(skipped)} already finished in {out}, {len(keyed) - len(skipped)} to run")
+    return 0
+
+
+def _run(grid: Grid, args: argparse.Namespace) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    bar: list[tqdm] = []
+    failures = 0
+    started = time.perf_counter()
+
+    def on_start(total: int, skipped: int) -> None:
+        if args.resume:
+            print(f"skipped {skipped} finished runs; {total - skipped} to run", file=sys.stderr)
+        show = args.progress or sys.stderr.isatty()
+        bar.append(tqdm(total=total, initial=skipped, unit="run", desc="sweep", file=sys.stderr,
+                        disable=not show, dynamic_ncols=True, smoothing=0.1))
+
+    def progress(row: Mapping[str, Any]) -> None:
+        nonlocal failures
+        if row.get("status") != "ok":
+            failures += 1
+            bar[0].set_postfix(failed=failures, refresh=False)
+        bar[0].update(1)
+
+    options = SweepOptions(out=args.out, workers=args.workers, scheduler=args.scheduler,
+                           resume=args.resume, report=args.report)
+    if not args.resume:
+        from experiments.sweep_store import finished_keys
+
+        existing = len(finished_keys(args.out))
+        if existing:
+            print(f"note: {args.out} already holds {existing} run files; computing every run again "
+                  "(use --resume to skip finished ones)", file=sys.stderr)
+    try:
+        result = run_sweep(grid, options, on_start=on_start, progress=progress)
+    except KeyboardInterrupt:
+        if bar:
+            bar[0].close()
+        print(f"interrupted: finished runs are saved in {args.out}/runs; rerun with --resume to "
+              "complete the sweep", file=sys.stderr)
+        return 130
+    finally:
+        if bar:
+            bar[0].close()
+    print(result.markdown, end="")
+    counts = result.counts
+    print(f"sweep '{grid.name}': {result.computed} runs computed, {result.skipped} skipped, "
+          f"{counts['ok']} ok, {counts['error']} failed, in {time.perf_counter() - started:.1f} s; "
+          f"outputs in {result.out}/", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

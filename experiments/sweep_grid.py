@@ -1,0 +1,506 @@
+"""Sweep grids: parse a grid TOML, check it, and expand it into run specs (no simulation here).
+
+The grid format is documented in :mod:`experiments.sweep` and in ``experiments/grids/*.toml``.
+A grid is one or more *studies*; each study is a Cartesian product of axes × seeds. The union of
+all studies, with duplicates removed (the same spec is run once, whichever study asked for it), is
+the set of runs. Axes that do not apply to a method are not crossed for it (see
+:data:`METHOD_TRAITS`): the baseline's fixed splines and its missing A2/A3 objectives mean that an
+``elements`` or ``mu3`` axis does not multiply the baseline's runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import json
+import math
+import tomllib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class GridError(ValueError):
+    """A grid file is malformed or names a bad key or value. The message says where."""
+
+
+# Shorthand axes: one value sets several FitConfig fields together.
+SHORTHANDS: dict[str, tuple[str, ...]] = {
+    "elements": ("position_elements", "heading_elements"),
+    "degree": ("position_degree", "heading_degree"),
+}
+SPLINE_FIELDS = frozenset(("position_elements", "position_degree", "heading_elements", "heading_degree"))
+MU_OBJECTIVE = {"mu2": "A2", "mu3": "A3", "mu4": "A4", "mu5": "A5"}
+SIGMA_OBJECTIVE = {
+    "sigma_position_m": "A1",
+    "sigma_velocity_m_s": "A2",
+    "sigma_displacement_fraction": "A3",
+    "sigma_loop_m": "A4",
+    "sigma_center_m": "A5",
+}
+
+
+@dataclass(frozen=True)
+class MethodTraits:
+    """What a method preset fixes: its weighting, its objectives, and fields it does not let vary."""
+
+    weighting: str = "mu"
+    objectives: frozenset[str] = frozenset(("A1", "A2", "A3", "A4", "A5"))
+    fixed: frozenset[str] = frozenset()
+
+
+# Mirrors estimator.config's presets (a test checks that they agree).
+METHOD_TRAITS: dict[str, MethodTraits] = {
+    "paper": MethodTraits(),
+    "baseline": MethodTraits(objectives=frozenset(("A1", "A4", "A5")), fixed=SPLINE_FIELDS),
+    "matched": MethodTraits(weighting="sigma"),
+}
+
+
+def applies(method: str, key: str, overrides: Mapping[str, Any]) -> bool:
+    """Whether FitConfig field ``key`` can change a ``method`` fit, given the other overrides.
+
+    The μ weights act only under ``weighting = "mu"`` and the σ only under ``"sigma"``; a weight
+    of an objective the method does not use, and a field the method fixes, change nothing.
+    """
+    traits = METHOD_TRAITS.get(method)
+    if traits is None:
+        return True
+    if key in traits.fixed:
+        return False
+    weighting = overrides.get("weighting", traits.weighting)
+    if key in MU_OBJECTIVE:
+        return weighting == "mu" and MU_OBJECTIVE[key] in traits.objectives
+    if key in SIGMA_OBJECTIVE:
+        return weighting == "sigma" and SIGMA_OBJECTIVE[key] in traits.objectives
+    if key == "eq10":
+        return "A3" in traits.objectives
+    return True
+
+
+@functools.cache
+def _preset_fields(method: str) -> Mapping[str, Any]:
+    try:
+        from estimator.config import method_preset
+
+        return method_preset(method).to_dict()
+    except Exception:  # unknown method (validate_grid reports it) or no estimator: no defaults
+        return {}
+
+
+def preset_value(method: str, key: str) -> Any:
+    """The method preset's value of FitConfig field ``key`` (None if unknown)."""
+    return _preset_fields(method).get(key)
+
+
+def is_default(method: str, key: str, value: Any) -> bool:
+    """Whether ``value`` is the method preset's own value of ``key`` (then the override is dropped,
+    so that e.g. ``elements = 4`` and no override are one run, not two)."""
+    fields = _preset_fields(method)
+    if key not in fields:
+        return False
+    default = fields[key]
+    return (type(default) is type(value) and default == value) or (
+        isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool)
+        and float(value) == default)
+
+
+def freeze(value: Any) -> Any:
+    """A hashable twin of a TOML value (lists become tuples)."""
+    if isinstance(value, list | tuple):
+        return tuple(freeze(v) for v in value)
+    return value
+
+
+def thaw(value: Any) -> Any:
+    """The JSON/TOML twin of a frozen value (tuples become lists)."""
+    if isinstance(value, list | tuple):
+        return [thaw(v) for v in value]
+    return value
+
+
+def format_value(value: Any) -> str:
+    """A short label for an axis value: ``1e+05``, ``24–48``, ``paper``."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        short = f"{value:g}"
+        return short if float(short) == value else repr(value)
+    if isinstance(value, list | tuple):
+        return "–".join(format_value(v) for v in value)
+    return str(value)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One expanded run: the spec handed to ``run_one`` and its coordinates in its study.
+
+    ``coords`` holds the study's axes that apply to this run's method (always ``scenario`` and
+    ``method``), as frozen values.
+    """
+
+    study: str
+    spec: Mapping[str, Any] = field(compare=False)
+    coords: tuple[tuple[str, Any], ...]
+    seed: int
+
+
+@dataclass(frozen=True)
+class Study:
+    """One Cartesian product of axes × seeds, with its summary-table layout."""
+
+    name: str
+    description: str
+    scenarios: tuple[str, ...]
+    scenario_overrides: tuple[tuple[str, Any], ...]
+    scenario_axes: tuple[tuple[str, tuple[Any, ...]], ...]
+    methods: tuple[str, ...]
+    method_overrides: tuple[tuple[str, Any], ...]
+    axes: tuple[tuple[str, tuple[Any, ...]], ...]
+    seeds: tuple[int, ...]
+    rows: tuple[str, ...]
+    columns: tuple[str, ...]
+
+    def axis_values(self) -> dict[str, tuple[Any, ...]]:
+        """Every axis of the study (``scenario``, scenario keys, ``method``, fit keys) and its values."""
+        out: dict[str, tuple[Any, ...]] = {"scenario": tuple(self.scenarios)}
+        out.update(self.scenario_axes)
+        out["method"] = tuple(self.methods)
+        out.update(self.axes)
+        return out
+
+    def swept(self) -> tuple[str, ...]:
+        """The axes that take more than one value, in grid order (``method`` included)."""
+        return tuple(name for name, values in self.axis_values().items() if len(values) > 1)
+
+    def runs(self, resolve_scenario: Callable[[str], str]) -> list[Run]:
+        """The study's runs, in grid order, without duplicates (baseline runs are not crossed with
+        axes that do not apply to it)."""
+        out: list[Run] = []
+        seen: set[tuple[Any, ...]] = set()
+        sc_keys = [k for k, _ in self.scenario_axes]
+        fit_keys = [k for k, _ in self.axes]
+        for scenario in self.scenarios:
+            for sc_values in itertools.product(*(v for _, v in self.scenario_axes)):
+                sc_over = dict(self.scenario_overrides)
+                sc_over.update(zip(sc_keys, sc_values, strict=True))
+                for method in self.methods:
+                    for fit_values in itertools.product(*(v for _, v in self.axes)):
+                        chosen = dict(self.method_overrides)
+                        chosen.update(zip(fit_keys, fit_values, strict=True))
+                        fields = _expand_shorthands(chosen)
+                        applicable = {k for k in fields if applies(method, k, fields)}
+                        kept = {k: v for k, v in fields.items()
+                                if k in applicable and not is_default(method, k, v)}
+                        coords = [("scenario", scenario)]
+                        coords += [(k, freeze(v)) for k, v in zip(sc_keys, sc_values, strict=True)]
+                        coords.append(("method", method))
+                        for k, v in zip(fit_keys, fit_values, strict=True):
+                            if any(t in applicable for t in SHORTHANDS.get(k, (k,))):
+                                coords.append((k, freeze(v)))
+                        ident = (scenario, freeze(sorted(sc_over.items())), method,
+                                 freeze(sorted(kept.items())))
+                        if ident in seen:
+                            continue
+                        seen.add(ident)
+                        for seed in self.seeds:
+                            spec = {
+                                "scenario": resolve_scenario(scenario),
+                                "scenario_overrides": {k: thaw(v) for k, v in sc_over.items()},
+                                "method": method,
+                                "method_overrides": {k: thaw(v) for k, v in kept.items()},
+                                "seed": seed,
+                            }
+                            out.append(Run(self.name, spec, tuple(coords), seed))
+        return out
+
+
+def _expand_shorthands(chosen: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in chosen.items():
+        for target in SHORTHANDS.get(key, (key,)):
+            out[target] = value
+    return out
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A parsed grid: its studies, where it came from, and the raw TOML (for the manifest)."""
+
+    name: str
+    description: str
+    source: str
+    base_dir: str
+    raw: Mapping[str, Any] = field(compare=False)
+    studies: tuple[Study, ...]
+
+    def resolve_scenario(self, scenario: str) -> str:
+        """A preset name stays as is; a path (``*.toml`` or containing ``/``) becomes absolute,
+        relative to the grid file's folder."""
+        if scenario.endswith(".toml") or "/" in scenario:
+            path = Path(scenario).expanduser()
+            if not path.is_absolute():
+                path = Path(self.base_dir) / path
+            return str(path.resolve())
+        return scenario
+
+    def study_runs(self) -> dict[str, list[Run]]:
+        """Each study's runs (a run may appear in several studies)."""
+        return {study.name: study.runs(self.resolve_scenario) for study in self.studies}
+
+    def runs(self) -> list[Run]:
+        """All distinct runs, in grid order (first occurrence wins)."""
+        out: list[Run] = []
+        seen: set[str] = set()
+        for runs in self.study_runs().values():
+            for run in runs:
+                ident = spec_identity(run.spec)
+                if ident not in seen:
+                    seen.add(ident)
+                    out.append(run)
+        return out
+
+
+def spec_identity(spec: Mapping[str, Any]) -> str:
+    """A canonical text form of a spec (sorted keys), equal for equal specs."""
+    return json.dumps(spec, sort_keys=True, separators=(",", ":"), default=str)
+
+
+# ---- parsing -----------------------------------------------------------------------------------
+_STUDY_KEYS = ("name", "description", "scenario", "methods", "seeds", "seed_start",
+               "scenario_overrides", "scenario_axes", "method_overrides", "axes", "table")
+_TOP_KEYS = (*_STUDY_KEYS, "study")
+_DEFAULTS: dict[str, Any] = {
+    "scenario": "paper",
+    "methods": ["paper", "baseline", "matched"],
+    "seeds": 1,
+    "seed_start": 0,
+}
+_MERGED_TABLES = ("scenario_overrides", "scenario_axes", "method_overrides", "axes")
+
+
+def load_grid(path: str | Path) -> Grid:
+    """Read and parse a grid TOML file (structure only; see :func:`validate_grid` for values)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise GridError(f"grid file {str(path)!r} cannot be read: {exc.strerror}") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise GridError(f"grid file {str(path)!r} does not parse as TOML: {exc}") from exc
+    return parse_grid(data, source=str(path), base_dir=str(path.resolve().parent))
+
+
+def parse_grid(data: Mapping[str, Any], *, source: str = "<grid>", base_dir: str = ".") -> Grid:
+    """Build a :class:`Grid` from a TOML-like dict. Raises :class:`GridError` naming the bad key."""
+    where = source
+    _check_keys(data, _TOP_KEYS, where, "top-level key")
+    studies_raw = data.get("study", [{}])
+    if not isinstance(studies_raw, list) or not studies_raw:
+        raise GridError(f"{where}: 'study' must be a non-empty array of tables ([[study]])")
+    top = {k: v for k, v in data.items() if k != "study"}
+    studies: list[Study] = []
+    for index, raw in enumerate(studies_raw):
+        if not isinstance(raw, Mapping):
+            raise GridError(f"{where}: study #{index + 1} must be a table")
+        default_name = str(data.get("name", Path(source).stem)) if len(studies_raw) == 1 else None
+        name = raw.get("name", default_name)
+        if not isinstance(name, str) or not name:
+            raise GridError(f"{where}: study #{index + 1} needs a non-empty string 'name' "
+                            "(required when a grid has several studies)")
+        study_where = f"{where}: study '{name}'"
+        _check_keys(raw, _STUDY_KEYS, study_where, "key")
+        merged: dict[str, Any] = {**_DEFAULTS, **{k: v for k, v in top.items()
+                                                 if k not in ("name", "description")}}
+        for key, value in raw.items():
+            if key in _MERGED_TABLES:
+                base = merged.get(key, {})
+                if not isinstance(value, Mapping):
+                    raise GridError(f"{study_where}: '{key}' must be a table, got {value!r}")
+                merged[key] = {**base, **value} if isinstance(base, Mapping) else value
+            else:
+                merged[key] = value
+        studies.append(_parse_study(name, raw.get("description", ""), merged, study_where))
+    names = [s.name for s in studies]
+    for name in names:
+        if names.count(name) > 1:
+            raise GridError(f"{where}: study name {name!r} is used twice")
+    grid_name = data.get("name", Path(source).stem)
+    if not isinstance(grid_name, str) or not grid_name:
+        raise GridError(f"{where}: 'name' must be a non-empty string, got {grid_name!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise GridError(f"{where}: 'description' must be a string, got {description!r}")
+    return Grid(grid_name, description, source, base_dir, dict(data), tuple(studies))
+
+
+def _check_keys(data: Mapping[str, Any], allowed: Sequence[str], where: str, what: str) -> None:
+    for key in data:
+        if key not in allowed:
+            raise GridError(f"{where}: unknown {what} {key!r}; expected one of {sorted(allowed)}")
+
+
+def _parse_study(name: str, description: Any, m: Mapping[str, Any], where: str) -> Study:
+    if not isinstance(description, str):
+        raise GridError(f"{where}: 'description' must be a string, got {description!r}")
+    scenarios = _string_list(m["scenario"], f"{where}: 'scenario'")
+    methods = _string_list(m["methods"], f"{where}: 'methods'")
+    seeds_n, seed_start = m["seeds"], m["seed_start"]
+    if not _is_int(seeds_n) or seeds_n < 1:
+        raise GridError(f"{where}: 'seeds' (the number of seeds) must be an integer >= 1, got {seeds_n!r}")
+    if not _is_int(seed_start) or seed_start < 0:
+        raise GridError(f"{where}: 'seed_start' must be an integer >= 0, got {seed_start!r}")
+    sc_over = _table(m.get("scenario_overrides", {}), f"{where}: [scenario_overrides]")
+    sc_axes = _axes(m.get("scenario_axes", {}), f"{where}: [scenario_axes]")
+    fit_over = _table(m.get("method_overrides", {}), f"{where}: [method_overrides]")
+    fit_axes = _axes(m.get("axes", {}), f"{where}: [axes]")
+    for key in sc_axes:
+        if key in sc_over:
+            raise GridError(f"{where}: scenario key {key!r} is both fixed ([scenario_overrides]) and "
+                            "swept ([scenario_axes])")
+        if key in ("scenario", "method", "name"):
+            raise GridError(f"{where}: [scenario_axes] key {key!r} is reserved; use 'scenario = [...]'")
+    _check_fit_keys(fit_over, fit_axes, where)
+    table = m.get("table", {})
+    if not isinstance(table, Mapping):
+        raise GridError(f"{where}: 'table' must be a table, got {table!r}")
+    _check_keys(table, ("rows", "columns"), f"{where}: [table]", "key")
+    study = Study(
+        name=name,
+        description=description,
+        scenarios=tuple(scenarios),
+        scenario_overrides=tuple(sc_over.items()),
+        scenario_axes=tuple((k, tuple(freeze(v) for v in vals)) for k, vals in sc_axes.items()),
+        methods=tuple(methods),
+        method_overrides=tuple(fit_over.items()),
+        axes=tuple((k, tuple(freeze(v) for v in vals)) for k, vals in fit_axes.items()),
+        seeds=tuple(range(seed_start, seed_start + seeds_n)),
+        rows=(),
+        columns=(),
+    )
+    return _with_table(study, table, where)
+
+
+def _with_table(study: Study, table: Mapping[str, Any], where: str) -> Study:
+    columns = _string_list(table.get("columns", ["method"]), f"{where}: table.columns")
+    rows = table.get("rows", [a for a in study.swept() if a not in columns])
+    rows = _string_list(rows, f"{where}: table.rows") if rows != [] else []
+    known = study.axis_values()
+    for axis in (*rows, *columns):
+        if axis not in known:
+            raise GridError(f"{where}: table axis {axis!r} is not an axis of this study; axes are "
+                            f"{list(known)}")
+        if (rows + columns).count(axis) > 1:
+            raise GridError(f"{where}: table axis {axis!r} is placed twice")
+    for axis in study.swept():
+        if axis not in rows and axis not in columns:
+            raise GridError(f"{where}: swept axis {axis!r} must be placed in table.rows or table.columns")
+    return dataclasses.replace(study, rows=tuple(rows), columns=tuple(columns))
+
+
+def _check_fit_keys(fixed: Mapping[str, Any], axes: Mapping[str, Any], where: str) -> None:
+    given: dict[str, str] = {}
+    for section, keys in (("[method_overrides]", fixed), ("[axes]", axes)):
+        for key in keys:
+            if key in ("scenario", "method", "seed", "name"):
+                raise GridError(f"{where}: {section} key {key!r} is reserved")
+            for target in SHORTHANDS.get(key, (key,)):
+                if target in given:
+                    raise GridError(f"{where}: {section} key {key!r} sets {target!r}, which "
+                                    f"{given[target]} sets already")
+                given[target] = f"{section} key {key!r}"
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _string_list(value: Any, where: str) -> list[str]:
+    items = [value] if isinstance(value, str) else value
+    if not isinstance(items, list) or not items:
+        raise GridError(f"{where} must be a string or a non-empty list of strings, got {value!r}")
+    for item in items:
+        if not isinstance(item, str) or not item:
+            raise GridError(f"{where}: {item!r} is not a non-empty string")
+    if len(set(items)) != len(items):
+        raise GridError(f"{where}: {items!r} repeats a value")
+    return list(items)
+
+
+def _table(value: Any, where: str) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        raise GridError(f"{where} must be a table, got {value!r}")
+    out = dict(_flatten(value))
+    for key, item in out.items():
+        _check_scalar(item, f"{where} key {key!r}")
+    return out
+
+
+def _axes(value: Any, where: str) -> dict[str, list[Any]]:
+    flat = _table_of_lists(value, where)
+    for key, values in flat.items():
+        if not isinstance(values, list):
+            raise GridError(f"{where}: axis {key!r} must be a list of values, got {values!r}")
+        if not values:
+            raise GridError(f"{where}: axis {key!r} is empty; give at least one value")
+        frozen = [freeze(v) for v in values]
+        for item in values:
+            _check_scalar(item, f"{where}: axis {key!r}")
+        if len(set(frozen)) != len(frozen):
+            raise GridError(f"{where}: axis {key!r} repeats a value: {values!r}")
+    return flat
+
+
+def _table_of_lists(value: Any, where: str) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        raise GridError(f"{where} must be a table, got {value!r}")
+    return dict(_flatten(value))
+
+
+def _flatten(table: Mapping[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:
+    """Nested TOML tables become dotted keys: ``{dvl = {rate_hz = 5}}`` → ``("dvl.rate_hz", 5)``."""
+    for key, value in table.items():
+        if isinstance(value, Mapping):
+            yield from _flatten(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def _check_scalar(value: Any, where: str) -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        raise GridError(f"{where}: value {value!r} is not finite")
+    if isinstance(value, list):
+        for item in value:
+            _check_scalar(item, where)
+    elif not isinstance(value, str | int | float | bool):
+        raise GridError(f"{where}: value {value!r} is not a number, string, boolean or list")
+
+
+# ---- value validation --------------------------------------------------------------------------
+def validate_grid(grid: Grid, validate_spec: Callable[[Mapping[str, Any]], None] | None = None) -> list[Run]:
+    """Check every expanded spec with ``validate_spec`` (default: ``experiments.run.validate_spec``)
+    and return the distinct runs. Raises :class:`GridError` naming the study, the run and the bad
+    key/value; no run starts before the whole grid has passed."""
+    if validate_spec is None:
+        from experiments.run import validate_spec
+    runs = grid.runs()
+    for run in runs:
+        try:
+            validate_spec(dict(run.spec))
+        except ValueError as exc:
+            raise GridError(f"{grid.source}: study '{run.study}', run {describe(run.spec)}: {exc}") from exc
+    return runs
+
+
+def describe(spec: Mapping[str, Any]) -> str:
+    """A one-line description of a spec for messages."""
+    parts = [f"scenario={spec['scenario']}"]
+    parts += [f"{k}={thaw(v)!r}" for k, v in spec.get("scenario_overrides", {}).items()]
+    parts.append(f"method={spec['method']}")
+    parts += [f"{k}={thaw(v)!r}" for k, v in spec.get("method_overrides", {}).items()]
+    parts.append(f"seed={spec['seed']}")
+    return "{" + ", ".join(parts) + "}"
