@@ -1,0 +1,178 @@
+"""Fit configuration: one frozen, validated dataclass, and the named method presets.
+
+Every method we compare is a :class:`FitConfig`; sweeps set its fields by name
+(``config.replace(position_elements=8)``). The presets:
+
+- ``paper``: Kimball & Rock's extended method as published: 4-element cubic position and heading
+  splines, μ2..μ5 = 5e6, 1e5, 1e4, 1e-2 (Eq. 1), all five objectives.
+- ``baseline``: the method of the paper's ref. [1]: constant translation velocity and constant
+  yaw rate (degree-1, single-element splines), identified from loop closure alone (A1, A4, A5).
+  The map is the INS-cast soundings corrected by that constant-rate motion.
+- ``matched``: the paper's splines, with per-row weights 1/σ² derived from the survey's stated
+  sensor noise (``weighting="sigma"``, every σ ``None`` ⇒ derived; see :func:`derive_sigmas`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from estimator.errors import EstimatorError
+
+OBJECTIVES = ("A1", "A2", "A3", "A4", "A5")
+_CHOICES = {
+    "weighting": ("mu", "sigma"),
+    "outer": ("varpro", "gradient"),
+    "eq10": ("corrected", "literal"),
+    # "icp" (multibeam alignment) is registered by estimator.pairs_icp; see estimator.loop_closure
+    "pair_source": ("track", "given", "icp"),
+}
+
+
+def _bad(name: str, value: Any, why: str) -> None:
+    raise EstimatorError(f"FitConfig.{name} = {value!r}: {why}")
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """How to fit a survey. Units are in the names; rates in rad/s, times in s, lengths in m.
+
+    Weights (Eq. 1): with ``weighting="mu"`` A1 has weight 1 and A2..A5 have ``mu2..mu5``. With
+    ``weighting="sigma"`` every row has weight 1/σ² (so μ_k = σ_1²/σ_k²); a σ left ``None`` is
+    derived from the survey's stated noise (see :func:`estimator.config.derive_sigmas`).
+    ``sigma_displacement_fraction`` is σ of each A3 row as a fraction of the ice-relative distance
+    travelled in its interval.
+    """
+
+    position_elements: int = 4
+    position_degree: int = 3
+    heading_elements: int = 4
+    heading_degree: int = 3
+    sounding_interval_s: float = 10.0
+    weighting: str = "mu"
+    mu2: float = 5e6
+    mu3: float = 1e5
+    mu4: float = 1e4
+    mu5: float = 1e-2
+    sigma_position_m: float | None = None
+    sigma_velocity_m_s: float | None = None
+    sigma_displacement_fraction: float | None = None
+    sigma_loop_m: float | None = None
+    sigma_center_m: float | None = None
+    objectives: tuple[str, ...] = OBJECTIVES
+    outer: str = "varpro"
+    eq10: str = "corrected"
+    pair_source: str = "track"
+    # outer loop
+    outer_max_iterations: int = 200
+    outer_tolerance: float = 1e-12
+    gradient_max_iterations: int = 20000
+    heading_start: str = "loop"  # "loop": constant rate from loop closure; "zeros"
+    # loop closure from the DVL track ("track" pair source)
+    loop_rate_bound_rad_s: float = 1e-3  # the peak measured iceberg yaw rate
+    loop_rate_grid: int = 201
+    loop_early_fraction: float = 0.3
+    loop_late_fraction: float = 0.3
+    loop_pair_distance_m: float = 10.0
+    loop_cap_m: float = 20.0
+    loop_max_pairs: int = 2000
+    loop_heading_model: str = "constant"  # "track" pairing heading: "constant" or "quadratic" rate
+    loop_refine_iterations: int = 1  # "track": re-pair on the DVL track under the fitted heading, refit
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.objectives, list | str):
+            object.__setattr__(self, "objectives", tuple([self.objectives] if isinstance(
+                self.objectives, str) else self.objectives))
+        for name in ("position_elements", "position_degree", "heading_elements", "heading_degree",
+                     "outer_max_iterations", "gradient_max_iterations", "loop_rate_grid",
+                     "loop_max_pairs"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                _bad(name, value, "must be an integer >= 1")
+        if not isinstance(self.loop_refine_iterations, int) or self.loop_refine_iterations < 0:
+            _bad("loop_refine_iterations", self.loop_refine_iterations, "must be an integer >= 0")
+        if self.loop_rate_grid < 3:
+            _bad("loop_rate_grid", self.loop_rate_grid, "must be >= 3")
+        positive = ["sounding_interval_s", "mu2", "mu3", "mu4", "mu5", "outer_tolerance",
+                    "loop_rate_bound_rad_s", "loop_pair_distance_m", "loop_cap_m"]
+        for name in positive:
+            value = getattr(self, name)
+            if not _is_number(value) or not value > 0:
+                _bad(name, value, "must be a finite number > 0")
+        for name in ("sigma_position_m", "sigma_velocity_m_s", "sigma_displacement_fraction",
+                     "sigma_loop_m", "sigma_center_m"):
+            value = getattr(self, name)
+            if value is not None and (not _is_number(value) or not value > 0):
+                _bad(name, value, "must be None (derived from the survey) or a finite number > 0")
+        for name in ("loop_early_fraction", "loop_late_fraction"):
+            value = getattr(self, name)
+            if not _is_number(value) or not 0 < value < 1:
+                _bad(name, value, "must be a fraction in (0, 1)")
+        for name, choices in _CHOICES.items():
+            if getattr(self, name) not in choices:
+                _bad(name, getattr(self, name), f"unknown option; expected one of {list(choices)}")
+        if self.loop_heading_model not in ("constant", "quadratic"):
+            _bad("loop_heading_model", self.loop_heading_model,
+                 "unknown option; expected 'constant' or 'quadratic'")
+        if self.heading_start not in ("loop", "zeros"):
+            _bad("heading_start", self.heading_start, "unknown option; expected 'loop' or 'zeros'")
+        if not self.objectives or len(set(self.objectives)) != len(self.objectives):
+            _bad("objectives", self.objectives, "must be a non-empty tuple without repeats")
+        for obj in self.objectives:
+            if obj not in OBJECTIVES:
+                _bad("objectives", self.objectives, f"unknown objective {obj!r}; expected {OBJECTIVES}")
+        if "A1" not in self.objectives:
+            _bad("objectives", self.objectives, "A1 (inertial positions, Eq. 12) is required")
+
+    def replace(self, **overrides: Any) -> FitConfig:
+        """A copy with fields replaced by name; unknown names raise :class:`EstimatorError`."""
+        known = {f.name for f in dataclasses.fields(self)}
+        for key, value in overrides.items():
+            if key not in known:
+                raise EstimatorError(f"FitConfig has no field {key!r} (= {value!r}); fields are "
+                                     f"{sorted(known)}")
+        return dataclasses.replace(self, **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["objectives"] = list(self.objectives)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> FitConfig:
+        data = dict(data)
+        if "objectives" in data:
+            data["objectives"] = tuple(data["objectives"])
+        return cls().replace(**data)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+_PRESETS: dict[str, tuple[str, FitConfig]] = {
+    "paper": ("Kimball & Rock's extended method: 4-element cubic position and heading splines, "
+              "mu = 5e6, 1e5, 1e4, 1e-2, objectives A1-A5",
+              FitConfig(name="paper")),
+    "baseline": ("ref. [1]: constant translation velocity and yaw rate (degree-1, 1-element splines) "
+                 "from loop closure alone: objectives A1, A4, A5",
+                 FitConfig(name="baseline", position_elements=1, position_degree=1, heading_elements=1,
+                           heading_degree=1, objectives=("A1", "A4", "A5"))),
+    "matched": ("the paper's splines, weights 1/sigma^2 from the survey's stated sensor noise",
+                FitConfig(name="matched", weighting="sigma")),
+}
+
+
+def list_methods() -> dict[str, str]:
+    """Preset names and one-line descriptions."""
+    return {name: doc for name, (doc, _) in _PRESETS.items()}
+
+
+def method_preset(name: str) -> FitConfig:
+    """The named preset (see :func:`list_methods`)."""
+    if name not in _PRESETS:
+        raise EstimatorError(f"unknown method {name!r}; methods are {list(_PRESETS)}")
+    return _PRESETS[name][1]

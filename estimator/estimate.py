@@ -1,0 +1,198 @@
+"""The Estimate: the fitted iceberg motion, the b-frame map, residuals and diagnostics.
+
+Frames: the iceberg position ``position_ned_m(t)`` is the b-frame origin in I (north, east; m);
+``heading_rad(t)`` is the yaw of b in I (rad, north → east positive), gauge ψ(t_1) = 0;
+``sounding_b_m`` are the soundings in b (north-like, east-like, down; m). The vehicle trajectory in
+b is at the sounding times.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import BSpline
+from scipy.spatial.transform import Rotation
+
+from estimator.config import FitConfig
+from estimator.errors import EstimatorError
+
+_OBJECTIVES = ("A1", "A2", "A3", "A4", "A5")
+
+
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """Result of :func:`estimator.fit`. Arrays are read-only by convention."""
+
+    config: FitConfig
+    t_s: np.ndarray                    # (n,) sounding times, s
+    ping_index: np.ndarray             # (n,) into survey.dvl
+    sounding_b_m: np.ndarray           # (n, 3) in b, m
+    position_knots_s: np.ndarray
+    position_degree: int
+    position_control_m: np.ndarray     # (N_x, 2), NED north/east, m
+    heading_knots_s: np.ndarray
+    heading_degree: int
+    heading_control_rad: np.ndarray    # (N_ψ,), rad
+    costs: dict[str, float]
+    pairs: np.ndarray                  # (p, 3): k, j, α
+    vehicle_t_s: np.ndarray            # (n,)
+    vehicle_pos_b_m: np.ndarray        # (n, 3)
+    vehicle_yaw_b_rad: np.ndarray      # (n,)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
+
+    # ---- motion ---------------------------------------------------------------------------------
+    def _check(self, t_s) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
+        lo, hi = self.position_knots_s[0], self.position_knots_s[-1]
+        bad = ~((t >= lo) & (t <= hi))
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise EstimatorError(f"t_s[{i}] = {t[i]!r} s is outside the fitted span [{lo}, {hi}] s")
+        return t
+
+    def position_ned_m(self, t_s) -> np.ndarray:
+        """b-frame origin in I, (m, 2) north/east metres (Eq. 2)."""
+        t = self._check(t_s)
+        return BSpline(self.position_knots_s, self.position_control_m, self.position_degree)(t)
+
+    def velocity_ned_m_s(self, t_s) -> np.ndarray:
+        t = self._check(t_s)
+        return BSpline(self.position_knots_s, self.position_control_m, self.position_degree
+                       ).derivative()(t)
+
+    def heading_rad(self, t_s) -> np.ndarray:
+        """Yaw of b in I (Eq. 3), rad."""
+        t = self._check(t_s)
+        return BSpline(self.heading_knots_s, self.heading_control_rad, self.heading_degree)(t)
+
+    def rate_rad_s(self, t_s) -> np.ndarray:
+        """Heading rate ψ̇ (Eq. 5), rad/s."""
+        t = self._check(t_s)
+        return BSpline(self.heading_knots_s, self.heading_control_rad, self.heading_degree
+                       ).derivative()(t)
+
+    @property
+    def total_cost(self) -> float:
+        return float(sum(self.costs.values()))
+
+    @property
+    def n(self) -> int:
+        return int(self.t_s.size)
+
+    def loop_gaps_m(self) -> np.ndarray:
+        """Distance in b between each late sounding and its interpolated early partner (Eq. 15)."""
+        if self.pairs.size == 0:
+            return np.zeros(0)
+        k, j, a = self.pairs[:, 0].astype(int), self.pairs[:, 1].astype(int), self.pairs[:, 2]
+        b = self.sounding_b_m[:, :2]
+        return np.linalg.norm(b[k] - ((1 - a)[:, None] * b[j] + a[:, None] * b[j + 1]), axis=1)
+
+    # ---- files ----------------------------------------------------------------------------------
+    def to_dataset(self):
+        import xarray as xr
+
+        def var(dims, value, units, long_name):
+            return xr.Variable(dims, np.asarray(value), {"units": units, "long_name": long_name})
+
+        data = {
+            "t_s": var(("sounding",), self.t_s, "s", "sounding time since mission start"),
+            "ping_index": var(("sounding",), self.ping_index.astype(np.int64), "1",
+                              "index of the sounding in the survey's DVL record"),
+            "sounding_b_m": var(("sounding", "axis"), self.sounding_b_m, "m",
+                                "DVL sounding in the iceberg frame b (x, y, z down)"),
+            "position_knots_s": var(("position_knot",), self.position_knots_s, "s",
+                                    "iceberg position spline knots"),
+            "position_control_m": var(("position_control", "axis2"), self.position_control_m, "m",
+                                      "iceberg position spline control points, NED north/east"),
+            "heading_knots_s": var(("heading_knot",), self.heading_knots_s, "s",
+                                   "iceberg heading spline knots"),
+            "heading_control_rad": var(("heading_control",), self.heading_control_rad, "rad",
+                                       "iceberg heading spline control points (yaw of b in I)"),
+            "pairs": var(("pair", "pair_field"), self.pairs.reshape(-1, 3), "1",
+                         "loop-closure pairs: k, j, alpha (b_k = (1-alpha) b_j + alpha b_j+1)"),
+            "vehicle_t_s": var(("sounding",), self.vehicle_t_s, "s", "vehicle trajectory time"),
+            "vehicle_pos_b_m": var(("sounding", "axis"), self.vehicle_pos_b_m, "m",
+                                   "vehicle position in the iceberg frame b"),
+            "vehicle_yaw_b_rad": var(("sounding",), self.vehicle_yaw_b_rad, "rad",
+                                     "vehicle yaw in the iceberg frame b"),
+        }
+        attrs = {"format": "iceberg-auv-estimate", "format_version": "1",
+                 "config": json.dumps(self.config.to_dict()),
+                 "costs": json.dumps(self.costs), "diagnostics": json.dumps(_jsonable(self.diagnostics)),
+                 "position_degree": int(self.position_degree), "heading_degree": int(self.heading_degree)}
+        return xr.Dataset(data, coords={"axis": ("axis", ["x", "y", "z"]),
+                                        "axis2": ("axis2", ["north", "east"])}, attrs=attrs)
+
+    def write_netcdf(self, path: str | Path) -> Path:
+        """Write as NetCDF-4 (xarray, engine netcdf4)."""
+        path = Path(path)
+        self.to_dataset().to_netcdf(path, engine="netcdf4")
+        return path
+
+    def write_ply(self, path: str | Path) -> Path:
+        """The b-frame soundings as a PLY point cloud (trimesh)."""
+        import trimesh
+
+        path = Path(path)
+        trimesh.PointCloud(self.sounding_b_m).export(str(path))
+        return path
+
+    def write_tum(self, directory: str | Path) -> tuple[Path, Path]:
+        """TUM trajectories ``t tx ty tz qx qy qz qw``: the iceberg in I (``iceberg_in_ned.tum``) and
+        the vehicle in b (``vehicle_in_b.tum``), at the sounding times."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        t = self.t_s
+        pos = np.column_stack([self.position_ned_m(t), np.zeros(t.size)])
+        q_ice = Rotation.from_euler("z", self.heading_rad(t)[:, None]).as_quat()
+        q_veh = Rotation.from_euler("z", self.vehicle_yaw_b_rad[:, None]).as_quat()
+        out = []
+        for name, tt, p, q in (("iceberg_in_ned.tum", t, pos, q_ice),
+                               ("vehicle_in_b.tum", self.vehicle_t_s, self.vehicle_pos_b_m, q_veh)):
+            path = directory / name
+            np.savetxt(path, np.column_stack([tt, p, q]), fmt="%.9f")
+            out.append(path)
+        return out[0], out[1]
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, float) and not np.isfinite(value):
+        return str(value)
+    return value
+
+
+def read_estimate(path: str | Path) -> Estimate:
+    """Read an estimate written by :meth:`Estimate.write_netcdf`."""
+    import xarray as xr
+
+    path = Path(path)
+    if not path.is_file():
+        raise EstimatorError(f"estimate file {str(path)!r} does not exist")
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        ds = ds.load()
+    if ds.attrs.get("format") != "iceberg-auv-estimate":
+        raise EstimatorError(f"{str(path)!r}: format = {ds.attrs.get('format')!r}, expected "
+                             "'iceberg-auv-estimate'")
+    a = {name: np.asarray(ds[name].values) for name in ds.data_vars}
+    return Estimate(
+        config=FitConfig.from_dict(json.loads(ds.attrs["config"])), t_s=a["t_s"],
+        ping_index=a["ping_index"].astype(np.int64), sounding_b_m=a["sounding_b_m"],
+        position_knots_s=a["position_knots_s"], position_degree=int(ds.attrs["position_degree"]),
+        position_control_m=a["position_control_m"], heading_knots_s=a["heading_knots_s"],
+        heading_degree=int(ds.attrs["heading_degree"]), heading_control_rad=a["heading_control_rad"],
+        costs=json.loads(ds.attrs["costs"]), pairs=a["pairs"].reshape(-1, 3),
+        vehicle_t_s=a["vehicle_t_s"], vehicle_pos_b_m=a["vehicle_pos_b_m"],
+        vehicle_yaw_b_rad=a["vehicle_yaw_b_rad"], diagnostics=json.loads(ds.attrs["diagnostics"]),
+    )

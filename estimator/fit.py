@@ -1,0 +1,183 @@
+"""``fit(survey, config) -> Estimate``: the whole method, Survey in, Estimate out.
+
+1. Select soundings and derive x̂, ẋ̂ (Eqs. 6, 8) and the ping series for d̂ (Eq. 10).
+2. Position and heading bases over exactly [t_1, t_n] (Eqs. 2–5); every knot span must hold soundings.
+3. Loop-closure pairs (Eq. 15) and a constant heading rate that closes the DVL track.
+4. Row weights from μ's or σ's (Eq. 1).
+5. Outer heading search (Section IV-I, Eq. 18) around the sparse inner solve (Eqs. 12–17).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from estimator import inner
+from estimator.config import FitConfig, method_preset
+from estimator.errors import EstimatorError
+from estimator.estimate import Estimate
+from estimator.loop_closure import LoopPairs, closure_objective, find_pairs, pairs_on_track, sounding_track
+from estimator.observations import Observations, build_observations, rotate
+from estimator.outer import HeadingSearch, gradient_descent, varpro
+from estimator.splines import SplineBasis
+from estimator.survey import Survey
+from estimator.weights import row_weights
+
+
+def resolve_config(config: str | FitConfig) -> FitConfig:
+    if isinstance(config, FitConfig):
+        return config
+    if isinstance(config, str):
+        return method_preset(config)
+    raise EstimatorError(f"config = {config!r} must be a method name or a FitConfig")
+
+
+def prepare(survey: Survey, config: FitConfig, pairs=None):
+    """Steps 1–4: observations, bases, pairs, the inner problem and the heading search."""
+    obs = build_observations(survey, config.sounding_interval_s)
+    t1, tn = float(obs.t_s[0]), float(obs.t_s[-1])
+    pos_basis = SplineBasis(t1, tn, config.position_degree, config.position_elements, name="position spline")
+    psi_basis = SplineBasis(t1, tn, config.heading_degree, config.heading_elements, name="heading spline")
+    pos_basis.check_coverage(obs.t_s)
+    psi_basis.check_coverage(obs.t_s)
+    warnings: list[str] = []
+    loop: LoopPairs | None
+    try:
+        loop = find_pairs(obs, config, pairs)
+    except EstimatorError as exc:
+        if "A4" in config.objectives:
+            raise
+        loop = None
+        warnings.append(f"no loop closure ({exc}); heading search starts from zeros")
+    weights = row_weights(config, survey, obs, pairs_from_track=loop is not None and loop.source == "track")
+    warnings.extend(weights.warnings)
+    empty = np.zeros(0, dtype=np.int64)
+    problem = inner.InnerProblem(
+        pos_ned_m=obs.pos_ned_m[:, :2], vel_ned_m_s=obs.vel_ned_m_s[:, :2],
+        basis=pos_basis.values(obs.t_s), dbasis=sp.csr_array(pos_basis.derivative(obs.t_s)),
+        objectives=config.objectives, w1=weights.w1, w2=weights.w2, w3=weights.w3, w4=weights.w4,
+        w5=weights.w5, pair_k=empty if loop is None else loop.k, pair_j=empty if loop is None else loop.j,
+        pair_alpha=np.zeros(0) if loop is None else loop.alpha)
+    search = HeadingSearch(obs=obs, problem=problem, basis=psi_basis, eq10=config.eq10)
+    return obs, pos_basis, psi_basis, loop, weights, problem, search, warnings
+
+
+def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None) -> Estimate:
+    """Fit ``survey`` with ``config`` (a method name from :func:`list_methods` or a FitConfig).
+
+    ``pairs`` (p × 3: k, j, α over the selected soundings) replaces the loop-closure search.
+    Raises :class:`EstimatorError` on bad input; never returns a non-finite map.
+    """
+    start = time.perf_counter()
+    config = resolve_config(config)
+    if not isinstance(survey, Survey):
+        raise EstimatorError(f"survey must be an estimator.Survey, got {type(survey).__name__}")
+    obs, pos_basis, psi_basis, loop, weights, problem, search, warnings = prepare(survey, config, pairs)
+    # start: the constant-rate heading ψ = ω (t − t_1), exact in the spline via Greville abscissae
+    rate0 = 0.0 if loop is None else loop.rate_rad_s
+    if config.outer == "gradient" or config.heading_start == "zeros":
+        c0 = np.zeros(search.n_free)
+    else:
+        c0 = rate0 * (psi_basis.greville_s()[1:] - obs.t_s[0])
+    solves, refinements, notes = 0, 0, []
+    refine = (loop is not None and loop.source == "track" and "A4" in config.objectives
+              and config.loop_refine_iterations > 0)
+    if refine and {"A2", "A3"} & set(config.objectives):
+        # Pairs from a constant-rate track can be off when the rate varies. Fit the heading without
+        # loop closure first; keep whichever heading's DVL-only track closes better (truth-free).
+        free = dataclasses.replace(problem, objectives=tuple(o for o in config.objectives if o != "A4"))
+        free_search = HeadingSearch(obs=obs, problem=free, basis=psi_basis, eq10=config.eq10)
+        free_result = _outer(free_search, config, c0)
+        solves += free_result.inner_solves
+        loop, problem, search, c_new = _repair(obs, config, loop, problem, search, free_result.c_free)
+        if c_new is not None:
+            c0 = c_new
+            notes.append("loop pairs from the track of the heading fitted without loop closure")
+    result = _outer(search, config, c0)
+    solves += result.inner_solves
+    for _ in range(config.loop_refine_iterations if refine else 0):
+        loop, problem, search, c_new = _repair(obs, config, loop, problem, search, result.c_free)
+        if c_new is None:
+            break
+        result = _outer(search, config, c_new)
+        solves += result.inner_solves
+        refinements += 1
+    result = dataclasses.replace(result, inner_solves=solves)
+    if not result.converged:
+        warnings.append(f"outer loop ({config.outer}) did not converge: {result.message}")
+    sol, _ = search.evaluate(result.c_free)
+    heading_c = search.full(result.c_free)
+    est = _build_estimate(config, obs, pos_basis, psi_basis, heading_c, sol, loop, weights, result,
+                          warnings, search, time.perf_counter() - start)
+    est.diagnostics["loop_refinements"] = refinements
+    est.diagnostics["notes"] = notes
+    return est
+
+
+def _repair(obs, config, loop, problem, search, c_free):
+    """Re-pair on the DVL-only track under heading ``c_free`` if it closes better than the current
+    pairs' track; returns (loop, problem, search, c_free or None if nothing changed)."""
+    c = search.full(c_free)
+    points = sounding_track(obs, search.basis_ping @ c, search.dbasis_ping @ c)
+    current = closure_objective(obs, config, loop.rate_rad_s, points=loop.track_b_m)
+    if closure_objective(obs, config, loop.rate_rad_s, points=points) >= current:
+        return loop, problem, search, None
+    try:
+        new = pairs_on_track(obs, config, loop.rate_rad_s, points=points)
+    except EstimatorError:
+        return loop, problem, search, None
+    if new.k.size == loop.k.size and np.all(new.k == loop.k) and np.all(new.j == loop.j) \
+            and np.allclose(new.alpha, loop.alpha, atol=1e-3):
+        return loop, problem, search, None
+    problem = dataclasses.replace(problem, pair_k=new.k, pair_j=new.j, pair_alpha=new.alpha)
+    search = HeadingSearch(obs=obs, problem=problem, basis=search.basis, eq10=config.eq10)
+    return new, problem, search, c_free
+
+
+def _outer(search: HeadingSearch, config: FitConfig, c0: np.ndarray):
+    if config.outer == "varpro":
+        return varpro(search, c0, config.outer_tolerance, config.outer_max_iterations)
+    return gradient_descent(search, c0, config.outer_tolerance, config.gradient_max_iterations)
+
+
+def _build_estimate(config, obs: Observations, pos_basis, psi_basis, heading_c, sol, loop, weights,
+                    result, warnings, search, seconds) -> Estimate:
+    b = sol.sounding_b_m
+    for name, value in (("sounding_b_m", b), ("position control points", sol.control_points_m),
+                        ("heading control points", heading_c)):
+        if not np.all(np.isfinite(value)):
+            raise EstimatorError(f"the fit produced a non-finite {name}; the problem is ill-posed")
+    sounding_b = np.column_stack([b, obs.pos_ned_m[:, 2]])
+    psi = psi_basis.evaluate(heading_c, obs.t_s)
+    x_b = pos_basis.evaluate(sol.control_points_m, obs.t_s)
+    veh_h = rotate(-psi, obs.vehicle_pos_ned_m[:, :2] - x_b)
+    pairs = np.zeros((0, 3)) if loop is None else np.column_stack([loop.k, loop.j, loop.alpha])
+    cond = inner.condition_estimate(sol)
+    costs = {k: float(v) for k, v in sol.costs.items()}
+    est = Estimate(
+        config=config, t_s=obs.t_s, ping_index=obs.ping_index, sounding_b_m=sounding_b,
+        position_knots_s=pos_basis.knots, position_degree=pos_basis.degree,
+        position_control_m=sol.control_points_m, heading_knots_s=psi_basis.knots,
+        heading_degree=psi_basis.degree, heading_control_rad=heading_c, costs=costs, pairs=pairs,
+        vehicle_t_s=obs.t_s, vehicle_pos_b_m=np.column_stack([veh_h, obs.vehicle_pos_ned_m[:, 2]]),
+        vehicle_yaw_b_rad=np.angle(np.exp(1j * (obs.vehicle_yaw_rad - psi))),
+        diagnostics={},
+    )
+    gaps = est.loop_gaps_m()
+    est.diagnostics.update({
+        "outer": config.outer, "outer_iterations": result.iterations, "inner_solves": result.inner_solves,
+        "converged": result.converged, "outer_message": result.message,
+        "condition_estimate": cond, "warnings": list(warnings), "fit_seconds": seconds,
+        "n_soundings": obs.n, "nav_distance_m": obs.distance_nav_m, "n_pairs": int(pairs.shape[0]),
+        "loop_gap_rms_m": float(np.sqrt(np.mean(gaps**2))) if gaps.size else float("nan"),
+        "loop_gap_max_m": float(gaps.max()) if gaps.size else float("nan"),
+        "loop_rate_rad_s": None if loop is None else loop.rate_rad_s,
+        "pair_source": None if loop is None else loop.source,
+        "sigmas": weights.sigmas, "total_cost": est.total_cost,
+    })
+    if not np.isfinite(est.total_cost):
+        raise EstimatorError("the fit produced a non-finite cost")
+    return est

@@ -1,0 +1,323 @@
+"""The inner loop: sparse multi-objective linear least squares under a known heading (Eqs. 1, 12–17).
+
+Unknowns θ = [P (N_x × 2 position control points, m), b_1..b_n (n × 2 b-frame soundings, m)].
+Internally the columns are ordered b first (interleaved north/east per sounding) and P last, so
+that a sparse LU of the normal equations fills in only the last rows. The rows are
+
+- A1 (Eq. 7/12):  x̂_i = B(t_i) P + R(ψ_i) b_i
+- A2 (Eq. 9/13):  ẋ̂_i = Ḃ(t_i) P + ψ̇_i R(ψ_i) J b_i
+- A3 (Eq. 11/14): d̂_i = b_i − b_{i−1}
+- A4 (Eq. 15, interpolated form): 0 = b_k − [(1−α) b_j + α b_{j+1}]
+- A5 (Eq. 16):    0 = Σ_i b_i
+
+each weighted by √w (Eq. 1). Eq. 17 is solved without a pseudoinverse: the normal equations of
+A1..A4 are sparse; the one dense row pair A5 enters as a rank-2 Woodbury term, and the few position
+control points (ordered last) are eliminated through a small dense Schur complement
+(:class:`NormalSolver`). Cost and memory grow linearly in n.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.linalg import cho_factor, cho_solve
+from scipy.sparse.linalg import splu
+
+from estimator.errors import EstimatorError
+from estimator.observations import perp, rotate
+
+_I2 = sp.identity(2, format="csr")
+
+
+@dataclass(frozen=True, eq=False)
+class InnerProblem:
+    """What stays fixed while the outer loop varies the heading.
+
+    ``basis`` (n × N_x, sparse) and ``dbasis`` (n × N_x) are the position spline's value and
+    derivative bases at the sounding times (Eqs. 2, 4). ``pairs`` is (k, j, α) with arrays.
+    """
+
+    pos_ned_m: np.ndarray      # (n, 2) x̂ (Eq. 6)
+    vel_ned_m_s: np.ndarray    # (n, 2) ẋ̂ (Eq. 8)
+    basis: sp.csr_array
+    dbasis: sp.csr_array
+    objectives: tuple[str, ...]
+    w1: np.ndarray
+    w2: np.ndarray
+    w3: np.ndarray
+    w4: float
+    w5: float
+    pair_k: np.ndarray
+    pair_j: np.ndarray
+    pair_alpha: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.pos_ned_m.shape[0])
+
+    @property
+    def n_ctrl(self) -> int:
+        return int(self.basis.shape[1])
+
+    @property
+    def n_unknowns(self) -> int:
+        return 2 * (self.n + self.n_ctrl)
+
+
+@dataclass(frozen=True, eq=False)
+class InnerSolution:
+    """θ* and its residuals. ``residual`` is whitened: √w (Aθ − y), stacked A1..A5 (present ones)."""
+
+    control_points_m: np.ndarray   # (N_x, 2)
+    sounding_b_m: np.ndarray       # (n, 2)
+    residual: np.ndarray
+    costs: dict[str, float]
+    rows: dict[str, slice]
+    matrix: sp.csr_array           # whitened sparse rows (A1..A4), internal column order
+    a5: np.ndarray | None          # whitened A5 (2 × unknowns) as U^T, or None
+    lu: NormalSolver               # factorised normal matrix
+
+    @property
+    def total_cost(self) -> float:
+        return float(sum(self.costs.values()))
+
+    @property
+    def theta(self) -> np.ndarray:
+        """θ in the paper's order: P (N_x × 2, row-major) then b (n × 2, row-major)."""
+        return np.concatenate([self.control_points_m.ravel(), self.sounding_b_m.ravel()])
+
+    @property
+    def internal_theta(self) -> np.ndarray:
+        return np.concatenate([self.sounding_b_m.ravel(), self.control_points_m.ravel()])
+
+    def solve_normal(self, rhs: np.ndarray) -> np.ndarray:
+        """N⁻¹ rhs for the full normal matrix N = AᵀWA (A5 included); rhs (unknowns,) or (unknowns, k)."""
+        return self.lu.solve(rhs)
+
+    def apply_matrix(self, x: np.ndarray) -> np.ndarray:
+        """Whitened A x (all rows including A5), internal column order."""
+        out = self.matrix @ x
+        if self.a5 is not None:
+            out = np.concatenate([out, _mm(self.a5, x)])
+        return out
+
+
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dense product through einsum: the tall-skinny products here are memory-bound, and threaded
+    BLAS on a busy machine makes them orders of magnitude slower."""
+    return np.einsum("ij,j...->i...", a, b)
+
+
+def _block_diag2(blocks: np.ndarray) -> sp.bsr_array:
+    n = blocks.shape[0]
+    return sp.bsr_array((blocks, np.arange(n), np.arange(n + 1)), shape=(2 * n, 2 * n))
+
+
+def rotation_blocks(psi_rad: np.ndarray) -> np.ndarray:
+    """R(ψ_i) as (n, 2, 2)."""
+    c, s = np.cos(psi_rad), np.sin(psi_rad)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def assemble(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
+             disp_b_m: np.ndarray) -> tuple[sp.csr_array, np.ndarray, dict[str, slice],
+                                            np.ndarray | None]:
+    """Whitened sparse rows of A1..A4 and their right-hand side; A5 as a dense 2-row array.
+
+    Columns: b (2n, interleaved) then P (2 N_x). Returns (A, y, row slices, A5 or None).
+    """
+    n, nc = problem.n, problem.n_ctrl
+    blocks, rhs, rows = [], [], {}
+    start = 0
+    rot = rotation_blocks(psi_rad)
+
+    def add(name, a_b, a_p, y, w):
+        nonlocal start
+        sw = np.repeat(np.sqrt(np.broadcast_to(w, (a_b.shape[0] // 2,))), 2)
+        block = sp.hstack([a_b, a_p], format="csr")
+        blocks.append(sp.diags_array(sw) @ block)
+        rhs.append(sw * y.ravel())
+        rows[name] = slice(start, start + a_b.shape[0])
+        start += a_b.shape[0]
+
+    objectives = problem.objectives
+    if "A1" in objectives:  # Eq. 12: B P + R(ψ_i) b_i
+        add("A1", _block_diag2(rot), sp.kron(problem.basis, _I2), problem.pos_ned_m, problem.w1)
+    if "A2" in objectives:  # Eq. 13: Ḃ P + ψ̇ R J b_i
+        rj = rot @ np.array([[0.0, -1.0], [1.0, 0.0]])
+        add("A2", _block_diag2(rate_rad_s[:, None, None] * rj), sp.kron(problem.dbasis, _I2),
+            problem.vel_ned_m_s, problem.w2)
+    if "A3" in objectives:  # Eq. 14: b_i − b_{i−1}
+        diff = sp.diags_array([-np.ones(n - 1), np.ones(n - 1)], offsets=[0, 1], shape=(n - 1, n))
+        add("A3", sp.kron(diff, _I2), sp.csr_array((2 * (n - 1), 2 * nc)), disp_b_m, problem.w3)
+    if "A4" in objectives and problem.pair_k.size:  # Eq. 15 (interpolated form)
+        p = problem.pair_k.size
+        r = np.arange(p)
+        vals = np.concatenate([np.ones(p), -(1 - problem.pair_alpha), -problem.pair_alpha])
+        cols = np.concatenate([problem.pair_k, problem.pair_j, problem.pair_j + 1])
+        c = sp.coo_array((vals, (np.tile(r, 3), cols)), shape=(p, n)).tocsr()
+        add("A4", sp.kron(c, _I2), sp.csr_array((2 * p, 2 * nc)), np.zeros((p, 2)), problem.w4)
+    a = sp.vstack(blocks, format="csr")
+    y = np.concatenate(rhs)
+    a5 = None
+    if "A5" in objectives:  # Eq. 16: Σ b_i
+        a5 = np.zeros((2, 2 * (n + nc)))
+        a5[0, 0:2 * n:2] = a5[1, 1:2 * n:2] = np.sqrt(problem.w5)
+        rows["A5"] = slice(start, start + 2)
+    return a, y, rows, a5
+
+
+class NormalSolver:
+    """Factorisation of the full normal matrix N = AᵀWA (Eq. 17 without a pseudoinverse).
+
+    With the b block first, N = [[M + U Uᵀ, C], [Cᵀ, D]]: M (b–b, from A1..A4) is sparse and
+    symmetric positive definite (A1 alone gives it w1·I), U is the whitened dense A5 pair of rows
+    (Eq. 16, a rank-2 term), C and D couple the few position control points. We factor M once with
+    :func:`scipy.sparse.linalg.splu`, apply (M + UUᵀ)⁻¹ by the Sherman–Morrison–Woodbury identity,
+    and eliminate P through its small dense Schur complement S = D − Cᵀ (M + UUᵀ)⁻¹ C. Every step
+    is O(n); no dense n × n matrix is ever formed.
+    """
+
+    def __init__(self, normal: sp.csr_array, n_b: int, u_b: np.ndarray | None) -> None:
+        normal = sp.csr_array(normal)
+        self.n_b = n_b
+        m_bb = sp.csc_array(normal[:n_b, :n_b])
+        self.c = sp.csr_array(normal[:n_b, n_b:])
+        self.ct = sp.csr_array(self.c.T)
+        d = normal[n_b:, n_b:].toarray()
+        try:
+            self.lu = splu(m_bb, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                           options={"SymmetricMode": True})
+        except RuntimeError as exc:  # exactly singular
+            raise EstimatorError(f"inner least squares is singular ({exc})") from exc
+        self.u = u_b
+        if u_b is not None:
+            self.z = self.lu.solve(u_b)                      # M⁻¹ U
+            self.ut = np.ascontiguousarray(u_b.T)
+            self.cap = np.linalg.inv(np.eye(u_b.shape[1]) + _mm(self.ut, self.z))
+        self.y = self._solve_bb(self.c.toarray())            # (M + UUᵀ)⁻¹ C
+        schur = d - self.ct @ self.y
+        try:
+            self.schur = cho_factor(schur)
+        except np.linalg.LinAlgError as exc:
+            raise EstimatorError("inner least squares is singular: the position spline control points "
+                                 "are not determined (too few soundings per knot span?)") from exc
+
+    def _solve_bb(self, v: np.ndarray) -> np.ndarray:
+        t = self.lu.solve(v)
+        if self.u is not None:                               # Woodbury for the A5 term
+            t = t - _mm(self.z, _mm(self.cap, _mm(self.ut, t)))
+        return t
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        rhs = np.asarray(rhs, dtype=np.float64)
+        r_b, r_p = rhs[: self.n_b], rhs[self.n_b:]
+        t = self._solve_bb(r_b)
+        x_p = cho_solve(self.schur, r_p - self.ct @ t)
+        return np.concatenate([t - _mm(self.y, x_p), x_p], axis=0)
+
+
+def solve(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
+          disp_b_m: np.ndarray) -> InnerSolution:
+    """θ* minimising Eq. 1 under the heading ψ(t_i), ψ̇(t_i) and the displacements d̂ (Eq. 17)."""
+    a, y, rows, a5 = assemble(problem, psi_rad, rate_rad_s, disp_b_m)
+    n = problem.n
+    normal = a.T @ a
+    rhs = a.T @ y
+    solver = NormalSolver(normal, 2 * n, None if a5 is None else a5[:, : 2 * n].T)
+    x = solver.solve(rhs)
+    if not np.all(np.isfinite(x)):
+        raise EstimatorError("inner least squares gave a non-finite solution; the problem is singular")
+    res = a @ x - y
+    if a5 is not None:
+        res = np.concatenate([res, _mm(a5, x)])
+    costs = {name: float(np.einsum("i,i->", res[s], res[s])) for name, s in rows.items()}
+    return InnerSolution(control_points_m=x[2 * n:].reshape(-1, 2), sounding_b_m=x[:2 * n].reshape(n, 2),
+                         residual=res, costs=costs, rows=rows, matrix=a, a5=a5, lu=solver)
+
+
+def dense_system(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
+                 disp_b_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The whitened stacked system (dense, internal column order) — for tests and the Eq. 17 oracle."""
+    a, y, _, a5 = assemble(problem, psi_rad, rate_rad_s, disp_b_m)
+    dense = a.toarray()
+    if a5 is not None:
+        dense = np.vstack([dense, a5])
+        y = np.concatenate([y, np.zeros(2)])
+    return dense, y
+
+
+def condition_estimate(sol: InnerSolution, max_iterations: int = 5) -> float:
+    """1-norm condition estimate κ₁(N) of the inner normal matrix N = AᵀWA (A5 included):
+    the exact ‖N‖₁ times Hager's estimate of ‖N⁻¹‖₁ (a few solves with the factors; N symmetric)."""
+    a, a5 = sol.matrix, sol.a5
+    normal = abs(a.T @ a)
+    col = np.asarray(normal.sum(axis=0)).ravel()
+    if a5 is not None:  # A5 entries are all >= 0
+        col = col + np.einsum("ij,i->j", a5, a5.sum(axis=1))
+    norm_n = float(col.max())
+    m = col.size
+    x = np.full(m, 1.0 / m)
+    est = 0.0
+    for _ in range(max_iterations):
+        y = sol.solve_normal(x)
+        new = float(np.abs(y).sum())
+        if new <= est:
+            break
+        est = new
+        z = sol.solve_normal(np.where(y >= 0, 1.0, -1.0))
+        j = int(np.argmax(np.abs(z)))
+        if np.abs(z[j]) <= np.einsum("i,i->", z, x):
+            break
+        x = np.zeros(m)
+        x[j] = 1.0
+    return norm_n * est
+
+
+def heading_jacobian(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndarray,
+                     rate_rad_s: np.ndarray, basis_psi: np.ndarray, dbasis_psi: np.ndarray,
+                     ddisp: np.ndarray | None) -> np.ndarray:
+    """Exact Jacobian of the variable-projection residual r(c) = W(A(c)θ*(c) − y(c)) (Eq. 18).
+
+    ``basis_psi``/``dbasis_psi`` (n × N_ψ) are the heading basis and its derivative at the soundings;
+    ``ddisp`` (n−1, 2, N_ψ) is ∂d̂/∂c. With G = ∂(WA)θ* − ∂(Wy) and dÃᵀ r, the Golub–Pereyra formula
+    gives dr = G − WA N⁻¹ (AᵀW G + ∂(WA)ᵀ r). Returns (rows, N_ψ).
+    """
+    n = problem.n
+    nc_psi = basis_psi.shape[1]
+    b = sol.sounding_b_m
+    rows = sol.rows
+    n_rows = sol.residual.size
+    g = np.zeros((n_rows, nc_psi))
+    dat_r = np.zeros((2 * n + 2 * problem.n_ctrl, nc_psi))
+    rot = rotation_blocks(psi_rad)
+    rjb = perp(rotate(psi_rad, b))          # R J b = J R b
+    rb = rotate(psi_rad, b)
+    if "A1" in rows:
+        sw = np.sqrt(problem.w1)[:, None]
+        # ∂/∂c_j [R(ψ_i) b_i] = B_ψj(t_i) J R b_i
+        blk = (sw * rjb)[:, :, None] * basis_psi[:, None, :]
+        g[rows["A1"]] = blk.reshape(2 * n, nc_psi)
+        r1 = sol.residual[rows["A1"]].reshape(n, 2)
+        # (∂Ã)ᵀ r at b_i: (sw B_ψj R J)ᵀ r_i = sw B_ψj (R J)ᵀ r_i
+        rjt_r = np.einsum("nji,nj->ni", rot @ np.array([[0.0, -1.0], [1.0, 0.0]]), r1)
+        dat_r[: 2 * n] += ((sw * rjt_r)[:, :, None] * basis_psi[:, None, :]).reshape(2 * n, nc_psi)
+    if "A2" in rows:
+        sw = np.sqrt(problem.w2)[:, None]
+        # ∂/∂c_j [ψ̇ R J b] = Ḃ_ψj R J b − ψ̇ B_ψj R b
+        blk = ((sw * rjb)[:, :, None] * dbasis_psi[:, None, :]
+               - (sw * rate_rad_s[:, None] * rb)[:, :, None] * basis_psi[:, None, :])
+        g[rows["A2"]] = blk.reshape(2 * n, nc_psi)
+        r2 = sol.residual[rows["A2"]].reshape(n, 2)
+        rjt_r = np.einsum("nji,nj->ni", rot @ np.array([[0.0, -1.0], [1.0, 0.0]]), r2)
+        rt_r = np.einsum("nji,nj->ni", rot, r2)
+        dat_r[: 2 * n] += ((sw * rjt_r)[:, :, None] * dbasis_psi[:, None, :]
+                           - (sw * rate_rad_s[:, None] * rt_r)[:, :, None]
+                           * basis_psi[:, None, :]).reshape(2 * n, nc_psi)
+    if "A3" in rows and ddisp is not None:
+        sw = np.sqrt(problem.w3)[:, None, None]
+        g[rows["A3"]] = -(sw * ddisp).reshape(2 * (n - 1), nc_psi)
+    z = sol.solve_normal(sol.matrix.T @ g[: sol.matrix.shape[0]] + dat_r)
+    return g - np.vstack([sol.matrix @ z] + ([_mm(sol.a5, z)] if sol.a5 is not None else []))

@@ -1,0 +1,304 @@
+"""Loop-closure pairs for A4 (Eq. 15): which late soundings re-ensonify the early track.
+
+A *pair* ``(k, j, α, distance_m)`` says that late sounding k lies on the early track between soundings
+j and j+1, at ``(1−α) b_j + α b_{j+1}`` (Eq. 15 in its interpolated form).
+
+Pair sources form a small registry (:data:`PAIR_SOURCES`); each is a callable
+``source(obs, config, given) -> LoopPairs``. Built in:
+
+- ``"track"``: no truth needed. Dead-reckon the ice-relative sounding track from the DVL alone
+  (Eq. 10, corrected) under a constant-rate heading ψ = ω (t − t_1) (the iceberg's translation does
+  not enter a DVL-relative track), choose ω by a bounded 1-D minimisation of the late-pass to
+  early-track nearest-point distances (KD-tree), then pair every late sounding near the early track
+  with the closest point of the early polyline.
+- ``"given"``: the caller's pairs (``fit(..., pairs=...)``); ω is still fitted to them, to start the
+  outer loop.
+
+A later ``"icp"`` source (multibeam alignment) registers itself with :func:`register_pair_source`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.spatial import KDTree
+
+from estimator.config import FitConfig
+from estimator.errors import EstimatorError
+from estimator.observations import Observations, displacements, rotate
+
+
+@dataclass(frozen=True, eq=False)
+class LoopPairs:
+    """Loop-closure pairs and the constant heading rate (rad/s) that best closes the DVL track."""
+
+    k: np.ndarray
+    j: np.ndarray
+    alpha: np.ndarray
+    distance_m: np.ndarray
+    rate_rad_s: float
+    source: str
+    track_b_m: np.ndarray | None = None   # (n, 2) the DVL-only track the pairs were found on
+
+    @property
+    def size(self) -> int:
+        return int(self.k.size)
+
+    def as_array(self) -> np.ndarray:
+        """(p, 4) array of (k, j, α, distance_m)."""
+        return np.column_stack([self.k, self.j, self.alpha, self.distance_m]).astype(np.float64)
+
+
+class PairSource(Protocol):
+    def __call__(self, obs: Observations, config: FitConfig, given: np.ndarray | None) -> LoopPairs:
+        ...
+
+
+PAIR_SOURCES: dict[str, PairSource] = {}
+
+
+def register_pair_source(name: str, source: PairSource) -> None:
+    """Make ``source`` available as ``FitConfig(pair_source=name)`` (the name must also be accepted
+    by the config; add it to ``estimator.config._CHOICES``)."""
+    PAIR_SOURCES[name] = source
+
+
+def find_pairs(obs: Observations, config: FitConfig, given=None) -> LoopPairs:
+    """Run the configured pair source; ``given`` pairs imply the ``"given"`` source."""
+    name = "given" if given is not None else config.pair_source
+    if name not in PAIR_SOURCES:
+        raise EstimatorError(f"FitConfig.pair_source = {name!r}: no such pair source; registered: "
+                             f"{sorted(PAIR_SOURCES)}")
+    if name == "given" and given is None:
+        raise EstimatorError("FitConfig.pair_source = 'given' but fit() got no pairs=")
+    return PAIR_SOURCES[name](obs, config, None if given is None else np.asarray(given, dtype=float))
+
+
+# ---- the dead-reckoned DVL track ----------------------------------------------------------------
+def _decimated_track_fn(obs: Observations, max_samples: int = 1500
+                        ) -> tuple[Callable[[float], np.ndarray], np.ndarray]:
+    """ω ↦ ice-relative track at every ``stride``-th ping (trapezoid rule, constant rate ω)."""
+    stride = max(1, int(np.ceil(obs.t_ping_s.size / max_samples)))
+    idx = np.unique(np.r_[np.arange(0, obs.t_ping_s.size, stride), obs.t_ping_s.size - 1])
+    tau = obs.t_ping_s[idx] - obs.t_ping_s[0]
+    w = obs.neg_u_ned_ping[idx]
+    g = obs.range_ned_ping[idx]
+    dt = np.diff(tau)
+
+    def track(rate: float) -> np.ndarray:
+        psi = rate * tau
+        rg = rotate(-psi, g)
+        # Eq. 10 integrand under ψ = ω τ: R_bI R_Iv(−u) + ω J R_bI R_Iv r
+        q = rotate(-psi, w) + rate * np.stack([-rg[:, 1], rg[:, 0]], axis=1)
+        vehicle = np.vstack([np.zeros(2), np.cumsum(0.5 * (q[1:] + q[:-1]) * dt[:, None], axis=0)])
+        return vehicle + rg
+
+    return track, idx
+
+
+def sounding_track(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray) -> np.ndarray:
+    """The DVL-only dead-reckoned b-frame sounding track (n, 2) under a heading given at the pings
+    (corrected Eq. 10, started at the first sounding's range vector)."""
+    d, _ = displacements(obs, psi_ping, rate_ping, "corrected")
+    start = rotate(-psi_ping[:1], obs.range_ned_m[:1])[0]
+    return np.vstack([start, start + np.cumsum(d, axis=0)])
+
+
+def _sounding_track(obs: Observations, rate: float) -> np.ndarray:
+    psi = rate * (obs.t_ping_s - obs.t_ping_s[0])
+    return sounding_track(obs, psi, np.full_like(psi, rate))
+
+
+def _arc_fraction(obs: Observations, t_s: np.ndarray) -> np.ndarray:
+    s = np.concatenate([[0.0], np.cumsum(obs.distance_ice_m)])
+    return np.interp(t_s, obs.t_s, s) / max(s[-1], 1e-12)
+
+
+def _overlap(points: np.ndarray, early: np.ndarray, late: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, float]:
+    """The late points from the one closest to the track's start on (the re-ensonified overlap),
+    their distances to the early track, and the distance of that first one to the start."""
+    start_gap = np.linalg.norm(points[late] - points[0], axis=1)
+    k0 = int(np.argmin(start_gap))
+    overlap = late[k0:]
+    dist, _ = KDTree(points[early]).query(points[overlap])
+    return overlap, dist, float(start_gap[k0])
+
+
+def _closure_objective(points: np.ndarray, early: np.ndarray, late: np.ndarray, cap: float) -> float:
+    """Mean truncated squared distance of the overlap (the late points after the one that passes
+    closest to the start of the track) to the early track, the start gap counted as one more point.
+    Starting the overlap at the track's start keeps a wrong rate from winning by laying the approach
+    to the start along the early pass; an overlap of fewer than 3 points counts as ``cap``."""
+    overlap, dist, gap = _overlap(points, early, late)
+    if overlap.size < 3:
+        return cap**2
+    return float((np.sum(np.minimum(dist, cap) ** 2) + min(gap, cap) ** 2) / (overlap.size + 1))
+
+
+def constant_rate_from_track(obs: Observations, config: FitConfig) -> float:
+    """The constant heading rate (rad/s) that best closes the DVL-only track (bounded 1-D search)."""
+    track, idx = _decimated_track_fn(obs)
+    frac = _arc_fraction(obs, obs.t_ping_s[idx])
+    early = np.flatnonzero(frac <= config.loop_early_fraction)
+    late = np.flatnonzero(frac >= 1 - config.loop_late_fraction)
+    if early.size < 2 or late.size < 1:
+        raise EstimatorError("no loop-closure pairs found: the DVL track is too short to hold an "
+                             "early and a late pass")
+    bound = config.loop_rate_bound_rad_s
+    duration = float(obs.t_ping_s[-1] - obs.t_ping_s[0])
+    # a grid fine enough that neighbouring rates differ by <= 10 mrad of heading at the end
+    n_grid = max(config.loop_rate_grid, int(np.ceil(2 * bound * duration / 1e-2)) + 1)
+    grid = np.linspace(-bound, bound, n_grid)
+    cap = config.loop_cap_m
+    values = np.array([_closure_objective(track(r), early, late, cap) for r in grid])
+    best = int(np.argmin(values))
+    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, n_grid - 1)]
+    res = minimize_scalar(lambda r: _closure_objective(track(r), early, late, cap), bounds=(lo, hi),
+                          method="bounded", options={"xatol": 1e-12 + 1e-6 * (hi - lo)})
+    return float(res.x) if res.fun <= values[best] else float(grid[best])
+
+
+def _project(points: np.ndarray, j: np.ndarray, query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a, b = points[j], points[j + 1]
+    ab = b - a
+    alpha = np.clip(np.einsum("ij,ij->i", query - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab),
+                                                                       1e-300), 0.0, 1.0)
+    dist = np.linalg.norm(a + alpha[:, None] * ab - query, axis=1)
+    return alpha, dist
+
+
+def pairs_on_track(obs: Observations, config: FitConfig, rate: float, source: str = "track",
+                   points: np.ndarray | None = None) -> LoopPairs:
+    """Pairs (k, j, α, distance) of late soundings near the early track of ``points`` (n, 2; by
+    default the DVL track under the constant rate ψ = ω (t − t_1))."""
+    if points is None:
+        points = _sounding_track(obs, rate)
+    frac = _arc_fraction(obs, obs.t_s)
+    early = np.flatnonzero(frac <= config.loop_early_fraction)
+    late = np.flatnonzero(frac >= 1 - config.loop_late_fraction)
+    if early.size < 2 or late.size < 1:
+        raise EstimatorError("no loop-closure pairs found: too few soundings in the early or late pass "
+                             f"({early.size} early, {late.size} late)")
+    late, _, _ = _overlap(points, early, late)
+    _, nearest = KDTree(points[early]).query(points[late])
+    j0 = early[nearest]
+    j_last = early[-1]
+    cand_a = np.clip(j0 - 1, 0, j_last - 1)
+    cand_b = np.clip(j0, 0, j_last - 1)
+    al_a, d_a = _project(points, cand_a, points[late])
+    al_b, d_b = _project(points, cand_b, points[late])
+    use_b = d_b < d_a
+    j = np.where(use_b, cand_b, cand_a)
+    alpha = np.where(use_b, al_b, al_a)
+    dist = np.where(use_b, d_b, d_a)
+    # a projection clamped to the very start of the early track lies off it: not the same ice
+    keep = (dist <= config.loop_pair_distance_m) & ~((j == 0) & (alpha <= 0.0))
+    k, j, alpha, dist = late[keep], j[keep], alpha[keep], dist[keep]
+    if k.size == 0:
+        raise EstimatorError(
+            f"no loop-closure pairs found: under the heading (constant rate {rate:.3e} rad/s) no late "
+            f"sounding lies within loop_pair_distance_m = {config.loop_pair_distance_m} m of the early "
+            "track; does the survey overlap its start? (or pass pairs=)"
+        )
+    if k.size > config.loop_max_pairs:
+        pick = np.unique(np.linspace(0, k.size - 1, config.loop_max_pairs).round().astype(int))
+        k, j, alpha, dist = k[pick], j[pick], alpha[pick], dist[pick]
+    return LoopPairs(k=k, j=j, alpha=alpha, distance_m=dist, rate_rad_s=rate, source=source,
+                     track_b_m=points)
+
+
+def closure_objective(obs: Observations, config: FitConfig, rate: float,
+                      points: np.ndarray | None = None) -> float:
+    """The closure objective at the soundings for a track (default: constant rate ``rate``)."""
+    if points is None:
+        points = _sounding_track(obs, rate)
+    frac = _arc_fraction(obs, obs.t_s)
+    early = np.flatnonzero(frac <= config.loop_early_fraction)
+    late = np.flatnonzero(frac >= 1 - config.loop_late_fraction)
+    return _closure_objective(points, early, late, config.loop_cap_m)
+
+
+def quadratic_track(obs: Observations, config: FitConfig, rate: float) -> np.ndarray:
+    """The DVL-only sounding track under the linearly varying rate ψ = ω τ + ½ ω̇ τ² that best closes
+    it (Nelder–Mead on the closure objective from the constant rate ``rate``, ω̇ = 0)."""
+    from scipy.optimize import minimize
+
+    tau = obs.t_ping_s - obs.t_ping_s[0]
+    duration = max(float(tau[-1]), 1e-9)
+    frac = _arc_fraction(obs, obs.t_s)
+    early = np.flatnonzero(frac <= config.loop_early_fraction)
+    late = np.flatnonzero(frac >= 1 - config.loop_late_fraction)
+
+    def track(x):
+        w, dw = x[0], x[1] / duration
+        return sounding_track(obs, w * tau + 0.5 * dw * tau**2, w + dw * tau)
+
+    def objective(x):
+        return _closure_objective(track(x), early, late, config.loop_cap_m)
+
+    step = max(abs(rate), 1e-5)
+    res = minimize(objective, [rate, 0.0], method="Nelder-Mead",
+                   options={"initial_simplex": [[rate, 0.0], [rate + 0.1 * step, 0.0], [rate, 0.5 * step]],
+                            "xatol": 1e-10, "fatol": 1e-6, "maxfev": 300})
+    return track(res.x)
+
+
+def track_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None = None) -> LoopPairs:
+    """Pair source ``"track"``: dead reckoning of the DVL track (see the module doc) under the
+    constant rate, or (``loop_heading_model="quadratic"``) the linearly varying rate, that closes it."""
+    rate = constant_rate_from_track(obs, config)
+    points = quadratic_track(obs, config, rate) if config.loop_heading_model == "quadratic" else None
+    return pairs_on_track(obs, config, rate, points=points)
+
+
+def validate_pairs(pairs: np.ndarray, n: int) -> np.ndarray:
+    """Check given pairs (p, 3 or 4) of (k, j, α[, distance]) against n soundings."""
+    pairs = np.atleast_2d(np.asarray(pairs, dtype=np.float64))
+    if pairs.ndim != 2 or pairs.shape[1] not in (3, 4) or pairs.shape[0] == 0:
+        raise EstimatorError(f"pairs has shape {pairs.shape}; expected (p, 3) rows of (k, j, alpha), "
+                             "p >= 1 (no loop-closure pairs given)")
+    for i, row in enumerate(pairs):
+        k, j, a = row[0], row[1], row[2]
+        if not np.all(np.isfinite(row)):
+            raise EstimatorError(f"pairs[{i}] = {row.tolist()} is not finite")
+        if k != int(k) or j != int(j) or not (0 <= k < n) or not (0 <= j < n - 1):
+            raise EstimatorError(f"pairs[{i}] = {row.tolist()}: k must be in [0, {n}) and j in "
+                                 f"[0, {n - 1}), both integers")
+        if not 0 <= a <= 1:
+            raise EstimatorError(f"pairs[{i}] alpha = {a!r} must be in [0, 1]")
+        if k in (j, j + 1):
+            raise EstimatorError(f"pairs[{i}] = {row.tolist()}: k must differ from j and j + 1")
+    return pairs
+
+
+def given_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None) -> LoopPairs:
+    """Pair source ``"given"``: the caller's pairs; ω fitted to them by a bounded 1-D search."""
+    pairs = validate_pairs(given, obs.n)
+    k, j, alpha = pairs[:, 0].astype(int), pairs[:, 1].astype(int), pairs[:, 2]
+
+    def gap(rate: float) -> np.ndarray:
+        p = _sounding_track(obs, rate)
+        return np.linalg.norm(p[k] - ((1 - alpha)[:, None] * p[j] + alpha[:, None] * p[j + 1]), axis=1)
+
+    bound = config.loop_rate_bound_rad_s
+    n_grid = config.loop_rate_grid  # the pair gap is smooth in ω: a coarse grid suffices
+    grid = np.linspace(-bound, bound, n_grid)
+    values = np.array([np.mean(gap(r) ** 2) for r in grid])
+    best = int(np.argmin(values))
+    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, n_grid - 1)]
+    res = minimize_scalar(lambda r: float(np.mean(gap(r) ** 2)), bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-12 + 1e-6 * (hi - lo)})
+    rate = float(res.x)
+    return LoopPairs(k=k, j=j, alpha=alpha, distance_m=gap(rate), rate_rad_s=rate, source="given")
+
+
+register_pair_source("track", track_pairs)
+register_pair_source("given", given_pairs)
+
+# The "icp" source (multibeam alignment) lives in estimator.pairs_icp and registers itself on import.
+import estimator.pairs_icp  # noqa: E402, F401

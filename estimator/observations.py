@@ -1,0 +1,175 @@
+"""Derived measurements at the selected soundings (Eqs. 6, 8, 10).
+
+Frames: ``I`` = NED (m), ``v`` = vehicle FRD, ``b`` = iceberg frame (z down). The model is planar:
+every derived measurement is the horizontal (north, east) part; the b-frame z of a sounding is its
+measured down coordinate. ``R_Ib = Rz(ψ)``; in the plane ``R(ψ)`` is the 2-D rotation and
+``J = [[0, -1], [1, 0]]`` (``dR/dψ = J R``).
+
+- Eq. 6: ``x̂_i = x_v(t_i) + R_Iv(t_i) r_i`` (inertial position of the ensonified point).
+- Eq. 8: ``ẋ̂_i = ẋ_v(t_i) + R_Iv(t_i) u_i`` (its inertial velocity).
+- Eq. 10 (corrected, METHOD.md): the b-frame displacement between consecutive soundings, integrated
+  over every DVL ping under the trial heading:
+  ``d̂_i = ∫ [R_bI R_Iv (−u) + ψ̇ J R_bI R_Iv r] dt + R_bv(t_i) r_i − R_bv(t_{i−1}) r_{i−1}``.
+  ``eq10="literal"`` is the paper's printed form,
+  ``d̂_i = R_bv(t_{i−1}) (d_v − r_{i−1}) + R_bv(t_i) r_i`` with ``d_v = ∫ (−u) dt`` in v components.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import cumulative_simpson, cumulative_trapezoid
+from scipy.spatial.transform import Slerp
+
+from estimator.errors import EstimatorError
+from estimator.survey import Survey, check_finite
+
+J2 = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+
+def rotate(psi_rad: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Rotate rows of ``xy`` (m, 2) by the angles ``psi_rad`` (m,): ``R(ψ) x``."""
+    c, s = np.cos(psi_rad), np.sin(psi_rad)
+    return np.stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]], axis=1)
+
+
+def perp(xy: np.ndarray) -> np.ndarray:
+    """``J x`` for rows of ``xy``: (x, y) → (−y, x)."""
+    return np.stack([-xy[:, 1], xy[:, 0]], axis=1)
+
+
+def select_soundings(t_ping_s: np.ndarray, interval_s: float) -> np.ndarray:
+    """Indices of the pings nearest a regular grid of step ``interval_s`` from the first ping.
+
+    An interval no longer than the (median) ping interval selects every ping."""
+    if t_ping_s.size < 2:
+        raise EstimatorError(f"dvl.t_s has {t_ping_s.size} pings; at least 2 are needed")
+    step = float(np.median(np.diff(t_ping_s)))
+    if interval_s <= step * (1 + 1e-9):
+        return np.arange(t_ping_s.size)
+    grid = np.arange(t_ping_s[0], t_ping_s[-1] + 0.5 * step, interval_s)
+    right = np.clip(np.searchsorted(t_ping_s, grid), 1, t_ping_s.size - 1)
+    left = right - 1
+    nearest = np.where(grid - t_ping_s[left] <= t_ping_s[right] - grid, left, right)
+    return np.unique(nearest)
+
+
+@dataclass(frozen=True, eq=False)
+class Observations:
+    """Soundings and the full-rate DVL series between the first and last of them.
+
+    Sounding arrays have length n; ping arrays (``*_ping``) cover the m pings from the first to the
+    last sounding; ``sel`` indexes the soundings within those pings.
+    """
+
+    t_s: np.ndarray                # (n,) sounding times, s
+    ping_index: np.ndarray         # (n,) indices into survey.dvl
+    sel: np.ndarray                # (n,) indices into the ping arrays below
+    pos_ned_m: np.ndarray          # (n, 3) Eq. 6
+    vel_ned_m_s: np.ndarray        # (n, 3) Eq. 8
+    vehicle_pos_ned_m: np.ndarray  # (n, 3) x_v(t_i)
+    vehicle_yaw_rad: np.ndarray    # (n,) vehicle yaw in I
+    t_ping_s: np.ndarray           # (m,)
+    neg_u_ned_ping: np.ndarray     # (m, 2) horizontal R_Iv (−u), m/s
+    range_ned_ping: np.ndarray     # (m, 2) horizontal R_Iv r, m
+    literal_h: np.ndarray          # (n−1, 2) horizontal R_Iv(t_{i−1}) (d_v − r_{i−1}), m
+    distance_ice_m: np.ndarray     # (n−1,) ice-relative distance travelled per interval, m
+    distance_nav_m: float          # vehicle distance travelled over the whole record (INS), m
+    mean_speed_m_s: float          # mean vehicle speed over the ice (DVL), m/s
+    ping_interval_s: float         # median DVL ping interval, s
+
+    @property
+    def n(self) -> int:
+        return int(self.t_s.size)
+
+    @property
+    def range_ned_m(self) -> np.ndarray:
+        """Horizontal ``R_Iv r`` at the soundings, (n, 2)."""
+        return self.range_ned_ping[self.sel]
+
+
+def build_observations(survey: Survey, interval_s: float) -> Observations:
+    """Select soundings and compute Eqs. 6 and 8 and the ping series Eq. 10 needs."""
+    nav, dvl = survey.nav, survey.dvl
+    check_finite("dvl.range_v_m", dvl.range_v_m)
+    check_finite("dvl.vel_v_m_s", dvl.vel_v_m_s)
+    ping_index = select_soundings(dvl.t_s, interval_s)
+    if ping_index.size < 3:
+        raise EstimatorError(f"sounding_interval_s = {interval_s!r} selects only {ping_index.size} "
+                             "soundings; at least 3 are needed")
+    lo, hi = int(ping_index[0]), int(ping_index[-1])
+    t_ping = dvl.t_s[lo:hi + 1]
+    sel = ping_index - lo
+    # nav at the DVL ping times: linear for position and velocity, Slerp for attitude
+    pos_v = np.stack([np.interp(t_ping, nav.t_s, nav.pos_ned_m[:, a]) for a in range(3)], axis=1)
+    vel_v = np.stack([np.interp(t_ping, nav.t_s, nav.vel_ned_m_s[:, a]) for a in range(3)], axis=1)
+    rot_iv = Slerp(nav.t_s, nav.rotation_iv())(t_ping)
+    r_v = dvl.range_v_m[lo:hi + 1]
+    u_v = dvl.vel_v_m_s[lo:hi + 1]
+    r_ned = rot_iv.apply(r_v)
+    u_ned = rot_iv.apply(u_v)
+    pos_pt = pos_v[sel] + r_ned[sel]   # Eq. 6
+    vel_pt = vel_v[sel] + u_ned[sel]   # Eq. 8
+    yaw = rot_iv[sel].as_euler("ZYX")[:, 0]
+    # literal Eq. 10: d_v = ∫ (−u) dt in v components (4th-order rule), rotated at t_{i−1}
+    dv_cum = cumulative_simpson(-u_v, x=t_ping, axis=0, initial=0.0)
+    d_v = dv_cum[sel[1:]] - dv_cum[sel[:-1]]
+    literal_h = rot_iv[sel[:-1]].apply(d_v - r_v[sel[:-1]])[:, :2]
+    speed = np.linalg.norm(u_v[:, :2], axis=1)
+    s_cum = cumulative_trapezoid(speed, x=t_ping, initial=0.0)
+    nav_speed = np.linalg.norm(nav.vel_ned_m_s[:, :2], axis=1)
+    duration = float(t_ping[-1] - t_ping[0])
+    return Observations(
+        t_s=dvl.t_s[ping_index].copy(), ping_index=ping_index, sel=sel, pos_ned_m=pos_pt,
+        vel_ned_m_s=vel_pt, vehicle_pos_ned_m=pos_v[sel], vehicle_yaw_rad=yaw, t_ping_s=t_ping,
+        neg_u_ned_ping=-u_ned[:, :2], range_ned_ping=r_ned[:, :2], literal_h=literal_h,
+        distance_ice_m=np.diff(s_cum[sel]),
+        distance_nav_m=float(np.trapezoid(nav_speed, nav.t_s)),
+        mean_speed_m_s=float(s_cum[-1] / duration) if duration > 0 else 0.0,
+        ping_interval_s=float(np.median(np.diff(dvl.t_s))),
+    )
+
+
+def displacements(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray, eq10: str,
+                  basis_ping: np.ndarray | None = None,
+                  dbasis_ping: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """b-frame displacements ``d̂_i`` (n−1, 2) under the heading sampled at the pings (Eq. 10).
+
+    With ``basis_ping`` / ``dbasis_ping`` (m, N_ψ: heading basis and its time derivative at the
+    pings) also returns ``∂d̂/∂c`` of shape (n−1, 2, N_ψ) for the heading control points ``c``.
+    """
+    sel = obs.sel
+    g = obs.range_ned_ping
+    want_jac = basis_ping is not None
+    if eq10 == "literal":
+        # Eq. 10 as printed: R_bv(t_{i−1})(d_v − r_{i−1}) + R_bv(t_i) r_i
+        psi0, psi1 = psi_ping[sel[:-1]], psi_ping[sel[1:]]
+        a = rotate(-psi0, obs.literal_h)
+        b = rotate(-psi1, g[sel[1:]])
+        d = a + b
+        if not want_jac:
+            return d, None
+        # d/dψ R(−ψ) x = −J R(−ψ) x
+        jac = (-perp(a)[:, :, None] * basis_ping[sel[:-1]][:, None, :]
+               - perp(b)[:, :, None] * basis_ping[sel[1:]][:, None, :])
+        return d, jac
+    # corrected Eq. 10: integrand R_bI R_Iv (−u) + ψ̇ J R_bI R_Iv r at every ping
+    rw = rotate(-psi_ping, obs.neg_u_ned_ping)
+    rg = rotate(-psi_ping, g)
+    jrg = perp(rg)
+    q = rw + rate_ping[:, None] * jrg
+    cum = cumulative_simpson(q, x=obs.t_ping_s, axis=0, initial=0.0)
+    lever = rg[sel]
+    d = cum[sel[1:]] - cum[sel[:-1]] + lever[1:] - lever[:-1]
+    if not want_jac:
+        return d, None
+    # ∂q/∂c_j = B_j (−J R w + ψ̇ R g) + Ḃ_j J R g
+    a = -perp(rw) + rate_ping[:, None] * rg
+    dq = a[:, :, None] * basis_ping[:, None, :] + jrg[:, :, None] * dbasis_ping[:, None, :]
+    m, _, nc = dq.shape
+    dcum = cumulative_simpson(dq.reshape(m, 2 * nc), x=obs.t_ping_s, axis=0,
+                              initial=0.0).reshape(m, 2, nc)
+    dlever = -jrg[sel][:, :, None] * basis_ping[sel][:, None, :]
+    jac = dcum[sel[1:]] - dcum[sel[:-1]] + dlever[1:] - dlever[:-1]
+    return d, jac

@@ -1,0 +1,138 @@
+"""The outer loop: search the heading spline (Section IV-I, Eq. 18).
+
+The heading ψ(t) = B_ψ(t) c is a clamped B-spline (Eq. 3). Its gauge is pinned at ψ(t_1) = 0: with
+clamped knots B_ψ(t_1) = e_1, so the first control point is fixed at 0 and the others are free.
+
+- ``outer="varpro"`` (default): variable projection. :func:`scipy.optimize.least_squares` on
+  r(c) = W (A(c) θ*(c) − y(c)) (Eq. 18) with the exact Golub–Pereyra Jacobian
+  (:func:`estimator.inner.heading_jacobian`), which costs back-substitutions with the LU factors
+  already computed for θ*, not new factorisations.
+- ``outer="gradient"``: the paper's gradient descent from zeros, with Barzilai–Borwein steps and an
+  Armijo backtracking line search, iterated until the relative cost change is below
+  ``outer_tolerance``. Its gradient 2 Jᵀr = 2 Gᵀ r (since Aᵀ W r = 0 at θ*) is exact.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from estimator import inner
+from estimator.observations import Observations, displacements
+from estimator.splines import SplineBasis
+
+
+@dataclass(eq=False)
+class HeadingSearch:
+    """Evaluates the inner solution (and its heading Jacobian) for heading control points."""
+
+    obs: Observations
+    problem: inner.InnerProblem
+    basis: SplineBasis
+    eq10: str
+    inner_solves: int = 0
+    basis_ping: np.ndarray = field(init=False)
+    dbasis_ping: np.ndarray = field(init=False)
+    _cache: dict = field(init=False, default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.basis_ping = self.basis.values(self.obs.t_ping_s).toarray()
+        self.dbasis_ping = self.basis.derivative(self.obs.t_ping_s)
+
+    @property
+    def n_free(self) -> int:
+        return self.basis.n_basis - 1
+
+    def full(self, c_free: np.ndarray) -> np.ndarray:
+        return np.concatenate([[0.0], np.asarray(c_free, dtype=np.float64)])
+
+    def evaluate(self, c_free: np.ndarray) -> tuple[inner.InnerSolution, tuple]:
+        key = np.asarray(c_free, dtype=np.float64).tobytes()
+        if self._cache.get("key") == key:
+            return self._cache["sol"], self._cache["state"]
+        c = self.full(c_free)
+        psi_ping = self.basis_ping @ c                 # Eq. 3
+        rate_ping = self.dbasis_ping @ c
+        want_jac = "A3" in self.problem.objectives
+        disp, ddisp = displacements(self.obs, psi_ping, rate_ping, self.eq10,     # Eq. 10
+                                    self.basis_ping if want_jac else None, self.dbasis_ping)
+        sel = self.obs.sel
+        sol = inner.solve(self.problem, psi_ping[sel], rate_ping[sel], disp)     # Eq. 17
+        self.inner_solves += 1
+        state = (psi_ping[sel], rate_ping[sel], ddisp)
+        self._cache = {"key": key, "sol": sol, "state": state}
+        return sol, state
+
+    def residual(self, c_free: np.ndarray) -> np.ndarray:
+        return self.evaluate(c_free)[0].residual                                  # Eq. 18
+
+    def jacobian(self, c_free: np.ndarray) -> np.ndarray:
+        sol, (psi, rate, ddisp) = self.evaluate(c_free)
+        sel = self.obs.sel
+        jac = inner.heading_jacobian(self.problem, sol, psi, rate, self.basis_ping[sel],
+                                     self.dbasis_ping[sel], ddisp)
+        return jac[:, 1:]
+
+    def cost(self, c_free: np.ndarray) -> float:
+        r = self.residual(c_free)
+        return float(r @ r)                                                       # Eq. 1
+
+    def gradient(self, c_free: np.ndarray) -> np.ndarray:
+        return 2.0 * self.jacobian(c_free).T @ self.residual(c_free)
+
+
+@dataclass(frozen=True)
+class OuterResult:
+    c_free: np.ndarray
+    iterations: int
+    inner_solves: int
+    converged: bool
+    message: str
+    seconds: float
+
+
+def varpro(search: HeadingSearch, c0_free: np.ndarray, tol: float, max_iterations: int) -> OuterResult:
+    """Variable projection: Gauss–Newton/LM on the projected residual (Eq. 18)."""
+    start = time.perf_counter()
+    res = least_squares(search.residual, np.asarray(c0_free, dtype=np.float64), jac=search.jacobian,
+                        method="lm", ftol=tol, xtol=tol, gtol=tol, max_nfev=max_iterations * 4)
+    return OuterResult(c_free=res.x, iterations=int(res.njev or res.nfev), inner_solves=search.inner_solves,
+                       converged=bool(res.status > 0), message=str(res.message),
+                       seconds=time.perf_counter() - start)
+
+
+def gradient_descent(search: HeadingSearch, c0_free: np.ndarray, tol: float, max_iterations: int
+                     ) -> OuterResult:
+    """The paper's gradient descent (Section IV-I): BB steps, Armijo backtracking, from ``c0_free``."""
+    start = time.perf_counter()
+    c = np.asarray(c0_free, dtype=np.float64).copy()
+    f = search.cost(c)
+    g = search.gradient(c)
+    step = 1e-3 / max(float(np.linalg.norm(g)), 1e-300)
+    converged, message, it, small = False, "max iterations reached", 0, 0
+    for it in range(1, max_iterations + 1):  # noqa: B007 - it is reported
+        gg = float(g @ g)
+        if gg == 0.0:
+            converged, message = True, "zero gradient"
+            break
+        while True:  # Armijo backtracking line search
+            c_new = c - step * g
+            f_new = search.cost(c_new)
+            if f_new <= f - 1e-4 * step * gg or step < 1e-300:
+                break
+            step *= 0.5
+        g_new = search.gradient(c_new)
+        s, yv = c_new - c, g_new - g
+        change = (f - f_new) / max(abs(f), 1e-300)
+        c, f, g = c_new, f_new, g_new
+        sy = float(s @ yv)
+        step = float(s @ s) / sy if sy > 0 else 2 * step  # Barzilai–Borwein
+        small = small + 1 if change <= tol else 0
+        if small >= 3:
+            converged, message = True, "relative cost change below tolerance"
+            break
+    return OuterResult(c_free=c, iterations=it, inner_solves=search.inner_solves, converged=converged,
+                       message=message, seconds=time.perf_counter() - start)

@@ -1,0 +1,271 @@
+"""Pair source ``"icp"``: loop-closure pairs (Eq. 15) from aligning the multibeam swaths.
+
+1. The ``"track"`` source's constant heading rate ω (``constant_rate_from_track``) and the
+   ice-relative track it implies: the vehicle's b-frame position is dead-reckoned from the DVL
+   alone (Eq. 10, corrected, at every ping; the iceberg's translation does not enter), and the
+   DVL soundings sit at ``p_b + R_bI R_Iv r``.
+2. The multibeam is cast into b under that motion (:func:`estimator.mapping.cast_multibeam`, with
+   ``ψ = ω (t − t_1)`` and the origin ``x_b = x_v − R_Ib p_b`` that reproduces the DVL track).
+3. The late swath (the overlap at the end: from the late sounding that passes closest to the
+   start of the track) is aligned onto the early swath (the start of the loop, near the late
+   pass) by point-to-plane ICP in yaw + horizontal translation (:func:`estimator.icp.icp_2d`).
+4. The aligned late DVL soundings are projected onto the early sounding polyline: pairs
+   ``(k, j, α)`` with ``b_k = (1 − α) b_j + α b_{j+1}``. ω is then refitted to those pairs, as the
+   ``"given"`` source does, to start the outer loop.
+
+A failed alignment (any :class:`~estimator.icp.IcpResult` flag, or too few pairs after it) is never
+fed to the solve: the source falls back to the ``"track"`` pairs, records a warning and sets
+``diagnostics["icp_failed"] = True`` / ``diagnostics["icp_fallback"] = True``. A survey with no
+overlap at its end raises :class:`EstimatorError` (no fallback is possible: the track source has
+nothing to pair either).
+
+The registry's pair-source call ``source(obs, config, given)`` carries no survey, and ICP needs the
+multibeam. So call :func:`fit_icp` (``fit`` with ``pair_source="icp"`` and the survey bound, through
+a context variable, for the duration of the call); a bare ``fit(survey, FitConfig(pair_source="icp"))``
+raises a clear error. This module registers ``"icp"`` on import (``estimator.loop_closure`` imports
+it at its end). Passing the survey to every pair source would remove the context variable.
+"""
+
+from __future__ import annotations
+
+import contextvars
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.integrate import cumulative_simpson
+from scipy.spatial import KDTree
+
+from estimator.config import FitConfig
+from estimator.errors import EstimatorError
+from estimator.icp import IcpConfig, IcpResult, estimate_normals, icp_2d
+from estimator.loop_closure import (
+    LoopPairs,
+    _arc_fraction,
+    _overlap,
+    _project,
+    _sounding_track,
+    constant_rate_from_track,
+    given_pairs,
+    pairs_on_track,
+    register_pair_source,
+)
+from estimator.mapping import MultibeamMap, cast_multibeam, nav_at
+from estimator.observations import Observations, perp, rotate
+from estimator.survey import Survey
+
+
+@dataclass(frozen=True)
+class IcpPairsConfig:
+    """Settings of the ICP pair source (lengths in m)."""
+
+    icp: IcpConfig = field(default_factory=IcpConfig)
+    early_margin_m: float = 60.0            # early pings kept within this of the late vehicle track
+    max_target_points: int = 150000         # deterministic stride subsample of the early swath
+    min_pairs: int = 3
+    initial_rotation_rad: float = 0.0       # ICP start relative to the track estimate (tests, studies)
+    initial_offset_m: tuple[float, float] = (0.0, 0.0)
+    fallback: bool = True                   # on failure use the "track" pairs (else raise)
+
+
+@dataclass(frozen=True, eq=False)
+class IcpPairsReport:
+    """What the ICP source did: the pairs used, the alignment, and why it fell back (if it did)."""
+
+    pairs: LoopPairs
+    icp: IcpResult | None
+    track_rate_rad_s: float
+    failed: bool
+    fallback: bool
+    warnings: tuple[str, ...]
+    n_early_points: int
+    n_late_points: int
+    late_sounding_k: np.ndarray                   # the overlap's late soundings
+    aligned_late_b_m: np.ndarray | None = None    # their aligned positions (track frame), m
+
+    def diagnostics(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"icp_failed": self.failed, "icp_fallback": self.fallback,
+                               "icp_track_rate_rad_s": self.track_rate_rad_s,
+                               "icp_early_points": self.n_early_points,
+                               "icp_late_points": self.n_late_points}
+        if self.icp is not None:
+            out.update(self.icp.summary())
+        return out
+
+
+# ---- the ice-relative track under a constant rate -----------------------------------------------
+def vehicle_track_b(obs: Observations, rate_rad_s: float) -> np.ndarray:
+    """Vehicle position in b (m, 2) at the DVL pings ``obs.t_ping_s`` under ψ = ω (t − t_1),
+    dead-reckoned from the DVL (Eq. 10 integrand, Simpson), with the first sounding at
+    ``R_bI R_Iv r_1`` (as :func:`estimator.loop_closure._sounding_track`)."""
+    tau = obs.t_ping_s - obs.t_ping_s[0]
+    psi = rate_rad_s * tau
+    rg = rotate(-psi, obs.range_ned_ping)
+    q = rotate(-psi, obs.neg_u_ned_ping) + rate_rad_s * perp(rg)
+    return cumulative_simpson(q, x=obs.t_ping_s, axis=0, initial=0.0)
+
+
+def map_under_track(survey: Survey, obs: Observations, rate_rad_s: float) -> MultibeamMap:
+    """The multibeam cast into b under the constant-rate DVL track (pings outside the sounding
+    span are flagged)."""
+    mb = survey.multibeam
+    if mb is None:
+        raise EstimatorError("pair_source 'icp' needs a multibeam record; the survey has none")
+    veh = vehicle_track_b(obs, rate_rad_s)
+    t = mb.t_s
+    in_span = (t >= obs.t_ping_s[0]) & (t <= obs.t_ping_s[-1])
+    tc = np.clip(t, obs.t_ping_s[0], obs.t_ping_s[-1])
+    p_b = np.column_stack([np.interp(tc, obs.t_ping_s, veh[:, a]) for a in range(2)])
+    psi = rate_rad_s * (tc - obs.t_ping_s[0])
+    x_v, _ = nav_at(survey, tc)
+    origin = x_v[:, :2] - rotate(psi, p_b)  # x_b = x_v − R_Ib p_b
+    return cast_multibeam(survey, psi, origin, in_span)
+
+
+def _subsample(n: int, m: int) -> np.ndarray:
+    if n <= m:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, m).round().astype(np.int64))
+
+
+def project_onto_track(points: np.ndarray, early: np.ndarray, late: np.ndarray, query: np.ndarray,
+                    max_distance_m: float) -> tuple[np.ndarray, ...]:
+    """Project ``query`` (late soundings ``late``, moved) onto the early polyline ``points[early]``."""
+    _, nearest = KDTree(points[early]).query(query)
+    j0 = early[nearest]
+    j_last = early[-1]
+    cand_a = np.clip(j0 - 1, 0, j_last - 1)
+    cand_b = np.clip(j0, 0, j_last - 1)
+    al_a, d_a = _project(points, cand_a, query)
+    al_b, d_b = _project(points, cand_b, query)
+    use_b = d_b < d_a
+    j = np.where(use_b, cand_b, cand_a)
+    alpha = np.where(use_b, al_b, al_a)
+    dist = np.where(use_b, d_b, d_a)
+    keep = (dist <= max_distance_m) & ~((j == 0) & (alpha <= 0.0))
+    return late[keep], j[keep], alpha[keep], dist[keep]
+
+
+def icp_loop_pairs(survey: Survey, obs: Observations, config: FitConfig,
+                   settings: IcpPairsConfig | None = None, *, rate_rad_s: float | None = None
+                   ) -> IcpPairsReport:
+    """Run steps 1–4 of the module doc. Never raises for a failed alignment (it falls back, unless
+    ``settings.fallback`` is False); raises :class:`EstimatorError` when there is no overlap.
+    ``rate_rad_s`` skips the constant-rate search (a value from :func:`constant_rate_from_track`)."""
+    settings = IcpPairsConfig() if settings is None else settings
+    rate = constant_rate_from_track(obs, config) if rate_rad_s is None else float(rate_rad_s)
+    points = _sounding_track(obs, rate)
+    frac = _arc_fraction(obs, obs.t_s)
+    early = np.flatnonzero(frac <= config.loop_early_fraction)
+    late = np.flatnonzero(frac >= 1 - config.loop_late_fraction)
+    if early.size < 2 or late.size < 1:
+        raise EstimatorError("pair_source 'icp': no overlap at the end of the survey (too few soundings "
+                             f"in the early or late pass: {early.size} early, {late.size} late)")
+    overlap, dist, _ = _overlap(points, early, late)
+    near = overlap[dist <= config.loop_pair_distance_m + config.loop_cap_m]
+    if near.size < settings.min_pairs:
+        raise EstimatorError(
+            f"pair_source 'icp': no overlap at the end of the survey: only {near.size} late soundings lie "
+            f"within {config.loop_pair_distance_m + config.loop_cap_m} m of the early track under the "
+            f"best constant rate {rate:.3e} rad/s (does the survey overlap its start?)")
+    warnings: list[str] = []
+    mbmap = map_under_track(survey, obs, rate)
+    t_ping = mbmap.t_s[mbmap.ping_index]
+    t_late0 = float(obs.t_s[overlap[0]])
+    t_early1 = float(obs.t_s[early[-1]])
+    late_mask = t_ping >= t_late0
+    early_mask = t_ping <= t_early1
+    # early pings near the late pass (vehicle track in b)
+    veh = vehicle_track_b(obs, rate)
+    in_late = obs.t_ping_s >= t_late0
+    in_early = obs.t_ping_s <= t_early1
+    d_e, _ = KDTree(veh[in_late]).query(veh[in_early], distance_upper_bound=settings.early_margin_m)
+    t_early_near = obs.t_ping_s[in_early][np.isfinite(d_e)]
+    if t_early_near.size:
+        early_mask &= (t_ping >= t_early_near.min()) & (t_ping <= t_early_near.max())
+    else:
+        early_mask[:] = False
+    src = mbmap.points_b_m[late_mask]
+    tgt = mbmap.points_b_m[early_mask]
+    tgt = tgt[_subsample(tgt.shape[0], settings.max_target_points)]
+    icp: IcpResult | None = None
+    reason = ""
+    if src.shape[0] < settings.icp.min_inliers or tgt.shape[0] < settings.icp.min_inliers:
+        reason = (f"too few multibeam points to align (late swath {src.shape[0]}, early swath "
+                  f"{tgt.shape[0]})")
+    else:
+        tree = KDTree(tgt)
+        normals = estimate_normals(tgt, settings.icp.normal_neighbours, tree)
+        icp = icp_2d(src, tgt, settings.icp, initial_rotation_rad=settings.initial_rotation_rad,
+                     initial_offset_m=settings.initial_offset_m, target_normals=normals,
+                     target_tree=tree)
+        if not icp.ok:
+            reason = f"ICP alignment failed ({', '.join(icp.flags)})"
+    loop: LoopPairs | None = None
+    aligned = None
+    if not reason:
+        aligned = icp.apply(points[overlap])
+        k, j, alpha, _ = project_onto_track(points, early, overlap, aligned, config.loop_pair_distance_m)
+        if k.size < settings.min_pairs:
+            reason = (f"after the ICP alignment only {k.size} late soundings lie within "
+                      f"loop_pair_distance_m = {config.loop_pair_distance_m} m of the early track")
+        else:
+            if k.size > config.loop_max_pairs:
+                pick = _subsample(k.size, config.loop_max_pairs)
+                k, j, alpha = k[pick], j[pick], alpha[pick]
+            g = given_pairs(obs, config, np.column_stack([k, j, alpha]))
+            loop = LoopPairs(k=g.k, j=g.j, alpha=g.alpha, distance_m=g.distance_m,
+                             rate_rad_s=g.rate_rad_s, source="icp")
+    failed = bool(reason)
+    if failed:
+        if not settings.fallback:
+            raise EstimatorError(f"pair_source 'icp': {reason}; fallback disabled")
+        warnings.append(f"pair_source 'icp': {reason}; fell back to the 'track' pairs")
+        loop = pairs_on_track(obs, config, rate, source="track (icp fallback)")
+    return IcpPairsReport(pairs=loop, icp=icp, track_rate_rad_s=rate, failed=failed, fallback=failed,
+                          warnings=tuple(warnings), n_early_points=int(tgt.shape[0]),
+                          n_late_points=int(src.shape[0]), late_sounding_k=overlap,
+                          aligned_late_b_m=aligned)
+
+
+# ---- the registered source and the fit entry point -----------------------------------------------
+@dataclass
+class _Binding:
+    survey: Survey
+    settings: IcpPairsConfig
+    report: IcpPairsReport | None = None
+
+
+_BINDING: contextvars.ContextVar[_Binding | None] = contextvars.ContextVar("icp_binding", default=None)
+
+
+def icp_pair_source(obs: Observations, config: FitConfig, given: np.ndarray | None) -> LoopPairs:
+    """The registry entry for ``pair_source="icp"`` (needs the survey bound by :func:`fit_icp`)."""
+    binding = _BINDING.get()
+    if binding is None:
+        raise EstimatorError("pair_source 'icp' needs the survey's multibeam, which the pair-source "
+                             "call does not carry: use estimator.pairs_icp.fit_icp(survey, config)")
+    report = icp_loop_pairs(binding.survey, obs, config, binding.settings)
+    binding.report = report
+    return report.pairs
+
+
+def fit_icp(survey: Survey, config: str | FitConfig = "paper", settings: IcpPairsConfig | None = None):
+    """``estimator.fit`` with ICP loop-closure pairs. Returns the Estimate; its diagnostics gain the
+    ICP summary (``icp_*`` keys, ``icp_failed``, ``icp_fallback``) and any fallback warning."""
+    from estimator.fit import fit, resolve_config
+
+    cfg = resolve_config(config).replace(pair_source="icp")
+    binding = _Binding(survey, IcpPairsConfig() if settings is None else settings)
+    token = _BINDING.set(binding)
+    try:
+        est = fit(survey, cfg)
+    finally:
+        _BINDING.reset(token)
+    if binding.report is not None:
+        est.diagnostics.update(binding.report.diagnostics())
+        est.diagnostics.setdefault("warnings", []).extend(binding.report.warnings)
+    return est
+
+
+register_pair_source("icp", icp_pair_source)

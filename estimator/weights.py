@@ -1,0 +1,113 @@
+"""Row weights of the multi-objective cost (Eq. 1), from μ's or from σ's.
+
+With ``weighting="mu"`` (the paper): A1 rows weigh 1, A2..A5 rows weigh μ2..μ5.
+With ``weighting="sigma"``: every row weighs 1/σ², so that μ_k = σ_1²/σ_k² (Eq. 1 read as a
+weighted least-squares problem). A σ left ``None`` in the config is derived here from the survey's
+stated sensor noise (``survey.nav.drift_fraction``, ``survey.dvl.stated_sigmas()``):
+
+- **A1, σ_position_m** (Eq. 6/12). The soundings' inertial positions inherit the INS error. After the
+  GPS fixes at both ends and linear back-smoothing, that error is a bridge: zero at the fixes, largest
+  mid-mission, smooth, of the order of ``drift_fraction × L`` where L is the vehicle's distance
+  travelled (INS). We take σ_1 = drift_fraction × L / 4 (≈ 30 m for the paper's survey: 3.5 % of
+  ≈ 3.4 km / 4). It is smooth, not white, so part of it is absorbed by the position spline; the σ
+  only sets the relative trust. Range noise (cm) is negligible beside it.
+- **A2, σ_velocity_m_s** (Eq. 8/13). The INS velocity error is what makes the position drift:
+  ≈ drift_fraction × the vehicle's speed (0.035 × 1.5 ≈ 0.05 m/s). The DVL velocity noise adds to it:
+  for the ``paper`` noise model a velocity error of displacement_noise_fraction × the speed over the
+  ice, for the ``physical`` model the white per-ping noise velocity_noise_m_s and the scale factor
+  error × speed. σ_2 is the root sum of squares.
+- **A3, per-interval σ** (Eq. 10/14): σ_i = fraction × (ice-relative distance travelled in interval
+  i), with fraction = displacement_noise_fraction (paper model) or scale_factor_sigma (physical
+  model), plus, for the physical model, the integrated white velocity noise
+  velocity_noise_m_s × √(Δt_i × ping interval), plus √2 × range_noise_m for the two range vectors.
+  A floor of 1 mm keeps every weight finite.
+- **A4, σ_loop_m** (Eq. 15): the two soundings of a pair are the same spot of ice only up to the
+  range noise of both (√2 × range_noise_m) and the chord error of the interpolation between early
+  soundings; the paper reports 0.25 m loop gaps, which we take as the floor. Pairs found on the
+  DVL-only dead-reckoned track (``pair_source="track"``) are placed with that track's error, which
+  accumulates over the loop: the root sum of squares of every interval's A3 σ (≈ 0.15 m × √228 ≈
+  2.3 m for the paper's survey) is added in quadrature. Given or ICP pairs keep the floor.
+- **A5, σ_center_m** (Eq. 16) is a gauge, not a noise: Σ b_i = 0 only picks the frame origin. We set
+  σ_5 = 10 σ_1 √n, i.e. the paper's μ5 = 1e-2 relative to the A1 weight, per unit of the mean.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from estimator.config import FitConfig
+from estimator.errors import EstimatorError
+from estimator.observations import Observations
+from estimator.survey import Survey
+
+_DEFAULT_DRIFT = 0.035
+_DEFAULT_DISPLACEMENT_FRACTION = 0.01
+
+
+@dataclass(frozen=True, eq=False)
+class RowWeights:
+    """Per-row weights (1/σ²) of each objective; ``w1``/``w2`` per sounding, ``w3`` per interval."""
+
+    w1: np.ndarray
+    w2: np.ndarray
+    w3: np.ndarray
+    w4: float
+    w5: float
+    sigmas: dict[str, float]
+    warnings: tuple[str, ...] = ()
+
+
+def row_weights(config: FitConfig, survey: Survey, obs: Observations,
+                pairs_from_track: bool = False) -> RowWeights:
+    """Weights of every row of A1..A5 for ``config`` (see the module docstring)."""
+    n = obs.n
+    if config.weighting == "mu":
+        return RowWeights(w1=np.ones(n), w2=np.full(n, config.mu2), w3=np.full(n - 1, config.mu3),
+                          w4=float(config.mu4), w5=float(config.mu5), sigmas={})
+    warnings: list[str] = []
+    stated = survey.dvl.stated_sigmas()
+    drift = survey.nav.drift_fraction
+    if drift is None or not drift > 0:
+        warnings.append(f"nav.drift_fraction = {drift!r} not stated; assumed {_DEFAULT_DRIFT}")
+        drift = _DEFAULT_DRIFT
+    model = stated["noise_model"]
+    frac_d = stated["displacement_noise_fraction"] or 0.0
+    vel_noise = stated["velocity_noise_m_s"] or 0.0
+    range_noise = stated["range_noise_m"] or 0.0
+    scale = stated["scale_factor_sigma"] or 0.0
+    if model == "physical":
+        fraction = scale
+    else:
+        fraction = frac_d
+        if model not in ("paper",) and frac_d == 0.0:
+            warnings.append(f"dvl noise_model = {model!r} with no displacement_noise_fraction; "
+                            f"assumed {_DEFAULT_DISPLACEMENT_FRACTION}")
+            fraction = _DEFAULT_DISPLACEMENT_FRACTION
+    speed_nav = obs.distance_nav_m / max(float(obs.t_s[-1] - obs.t_s[0]), 1e-9)
+    s1 = config.sigma_position_m or max(drift * obs.distance_nav_m / 4.0, 0.01)
+    dvl_vel = np.hypot(fraction * obs.mean_speed_m_s, vel_noise)
+    s2 = config.sigma_velocity_m_s or max(float(np.hypot(drift * speed_nav, dvl_vel)), 1e-4)
+    dt = np.diff(obs.t_s)
+    if config.sigma_displacement_fraction is not None:
+        s3 = config.sigma_displacement_fraction * obs.distance_ice_m
+    else:
+        s3 = np.sqrt((fraction * obs.distance_ice_m) ** 2 + vel_noise**2 * dt * obs.ping_interval_s
+                     + 2 * range_noise**2)
+    s3 = np.maximum(s3, 1e-3)
+    s4 = max(0.25, np.sqrt(2.0) * range_noise)
+    if pairs_from_track:  # the pairs inherit the DVL dead-reckoning error accumulated over the loop
+        s4 = float(np.hypot(s4, np.sqrt(np.sum(s3**2))))
+    s4 = config.sigma_loop_m or s4
+    s5 = config.sigma_center_m or 10.0 * s1 * np.sqrt(n)
+    for name, value in (("sigma_position_m", s1), ("sigma_velocity_m_s", s2), ("sigma_loop_m", s4),
+                        ("sigma_center_m", s5)):
+        if not (np.isfinite(value) and value > 0):
+            raise EstimatorError(f"derived {name} = {value!r} must be finite and > 0")
+    return RowWeights(w1=np.full(n, 1 / s1**2), w2=np.full(n, 1 / s2**2), w3=1 / s3**2,
+                      w4=float(1 / s4**2), w5=float(1 / s5**2),
+                      sigmas={"sigma_position_m": float(s1), "sigma_velocity_m_s": float(s2),
+                              "sigma_displacement_median_m": float(np.median(s3)),
+                              "sigma_loop_m": float(s4), "sigma_center_m": float(s5)},
+                      warnings=tuple(warnings))
