@@ -8,8 +8,12 @@ Every method we compare is a :class:`FitConfig`; sweeps set its fields by name
 - ``baseline``: the method of the paper's ref. [1]: constant translation velocity and constant
   yaw rate (degree-1, single-element splines), identified from loop closure alone (A1, A4, A5).
   The map is the INS-cast soundings corrected by that constant-rate motion.
-- ``matched``: the paper's splines, with per-row weights 1/σ² derived from the survey's stated
-  sensor noise (``weighting="sigma"``, every σ ``None`` ⇒ derived; see :func:`derive_sigmas`).
+- ``matched``: the paper's splines, with per-row weights 1/σ² (``weighting="sigma"``): the DVL's
+  from the survey's stated noise, the INS's re-estimated from the fit's residuals by two
+  variance-component passes (see :mod:`estimator.weights` and ``estimator.fit``).
+
+All presets select a sounding every 2 s (the paper does not state its selection; n ≈ 1250 for its
+38-min loop).
 """
 
 from __future__ import annotations
@@ -50,7 +54,7 @@ class FitConfig:
     position_degree: int = 3
     heading_elements: int = 4
     heading_degree: int = 3
-    sounding_interval_s: float = 10.0
+    sounding_interval_s: float = 2.0
     weighting: str = "mu"
     mu2: float = 5e6
     mu3: float = 1e5
@@ -60,6 +64,7 @@ class FitConfig:
     sigma_velocity_m_s: float | None = None
     sigma_displacement_fraction: float | None = None
     sigma_loop_m: float | None = None
+    sigma_loop_along_m: float | None = None
     sigma_center_m: float | None = None
     objectives: tuple[str, ...] = OBJECTIVES
     outer: str = "varpro"
@@ -79,6 +84,9 @@ class FitConfig:
     loop_cap_m: float = 20.0
     loop_max_pairs: int = 2000
     loop_heading_model: str = "constant"  # "track" pairing heading: "constant" or "quadratic" rate
+    # weighting="sigma": re-estimate the σ's of A1 and A2 that the config leaves None from the
+    # residuals of the previous fit, this many times (variance-component estimation)
+    variance_iterations: int = 0
     loop_refine_iterations: int = 1  # "track": re-pair on the DVL track under the fitted heading, refit
     name: str = "custom"
 
@@ -92,6 +100,8 @@ class FitConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 _bad(name, value, "must be an integer >= 1")
+        if not isinstance(self.variance_iterations, int) or self.variance_iterations < 0:
+            _bad("variance_iterations", self.variance_iterations, "must be an integer >= 0")
         if not isinstance(self.loop_refine_iterations, int) or self.loop_refine_iterations < 0:
             _bad("loop_refine_iterations", self.loop_refine_iterations, "must be an integer >= 0")
         if self.loop_rate_grid < 3:
@@ -103,7 +113,7 @@ class FitConfig:
             if not _is_number(value) or not value > 0:
                 _bad(name, value, "must be a finite number > 0")
         for name in ("sigma_position_m", "sigma_velocity_m_s", "sigma_displacement_fraction",
-                     "sigma_loop_m", "sigma_center_m"):
+                     "sigma_loop_m", "sigma_loop_along_m", "sigma_center_m"):
             value = getattr(self, name)
             if value is not None and (not _is_number(value) or not value > 0):
                 _bad(name, value, "must be None (derived from the survey) or a finite number > 0")
@@ -161,8 +171,9 @@ _PRESETS: dict[str, tuple[str, FitConfig]] = {
                  "from loop closure alone: objectives A1, A4, A5",
                  FitConfig(name="baseline", position_elements=1, position_degree=1, heading_elements=1,
                            heading_degree=1, objectives=("A1", "A4", "A5"))),
-    "matched": ("the paper's splines, weights 1/sigma^2 from the survey's stated sensor noise",
-                FitConfig(name="matched", weighting="sigma")),
+    "matched": ("the paper's splines, weights 1/sigma^2: the DVL's from the survey's stated noise, "
+                "the INS's re-estimated from the residuals (2 variance-component passes)",
+                FitConfig(name="matched", weighting="sigma", variance_iterations=2)),
 }
 
 

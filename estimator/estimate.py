@@ -83,13 +83,15 @@ class Estimate:
     def n(self) -> int:
         return int(self.t_s.size)
 
-    def loop_gaps_m(self) -> np.ndarray:
-        """Distance in b between each late sounding and its interpolated early partner (Eq. 15)."""
-        if self.pairs.size == 0:
-            return np.zeros(0)
-        k, j, a = self.pairs[:, 0].astype(int), self.pairs[:, 1].astype(int), self.pairs[:, 2]
-        b = self.sounding_b_m[:, :2]
-        return np.linalg.norm(b[k] - ((1 - a)[:, None] * b[j] + a[:, None] * b[j + 1]), axis=1)
+    def loop_gaps_m(self, window: int = 25) -> np.ndarray:
+        """How far apart the map's two passes over the loop-closure ice are, per pair (m, in b).
+
+        For pair (k, j, α) it is the distance from the late sounding b_k to the early pass's
+        estimated polyline b_{j−window} … b_{j+1+window}. Where the partner's along-wall place is
+        pinned (isotropic Eq. 15) this equals |b_k − [(1−α) b_j + α b_{j+1}]| or less; where only the
+        across-wall component is constrained it is the gap that the constraint closes.
+        """
+        return track_gaps_m(self.sounding_b_m[:, :2], self.pairs, window)
 
     # ---- files ----------------------------------------------------------------------------------
     def to_dataset(self):
@@ -157,6 +159,24 @@ class Estimate:
             np.savetxt(path, np.column_stack([tt, p, q]), fmt="%.9f")
             out.append(path)
         return out[0], out[1]
+
+
+def track_gaps_m(xy_m: np.ndarray, pairs: np.ndarray, window: int = 25) -> np.ndarray:
+    """Distance from each late sounding ``xy_m[k]`` to the polyline ``xy_m[j−window : j+window+2]``
+    (without the segments that end at k) for the pairs (p, ≥2: k, j, …). See
+    :meth:`Estimate.loop_gaps_m`."""
+    pairs = np.asarray(pairs, dtype=float).reshape(-1, np.shape(pairs)[-1] if np.size(pairs) else 3)
+    gaps = np.zeros(pairs.shape[0])
+    for i, (k, j) in enumerate(pairs[:, :2].astype(int)):
+        seg = np.arange(max(j - window, 0), min(j + window, len(xy_m) - 2) + 1)
+        seg = seg[(seg != k) & (seg != k - 1)]  # segments that end at the late sounding itself
+        if seg.size == 0:
+            seg = np.array([j])
+        a, ab = xy_m[seg], xy_m[seg + 1] - xy_m[seg]
+        t = np.clip(np.einsum("ij,ij->i", xy_m[k] - a, ab)
+                    / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0.0, 1.0)
+        gaps[i] = np.min(np.linalg.norm(a + t[:, None] * ab - xy_m[k], axis=1))
+    return gaps
 
 
 def _jsonable(value: Any) -> Any:

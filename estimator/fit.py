@@ -54,13 +54,11 @@ def prepare(survey: Survey, config: FitConfig, pairs=None):
         warnings.append(f"no loop closure ({exc}); heading search starts from zeros")
     weights = row_weights(config, survey, obs, pairs_from_track=loop is not None and loop.source == "track")
     warnings.extend(weights.warnings)
-    empty = np.zeros(0, dtype=np.int64)
     problem = inner.InnerProblem(
         pos_ned_m=obs.pos_ned_m[:, :2], vel_ned_m_s=obs.vel_ned_m_s[:, :2],
         basis=pos_basis.values(obs.t_s), dbasis=sp.csr_array(pos_basis.derivative(obs.t_s)),
         objectives=config.objectives, w1=weights.w1, w2=weights.w2, w3=weights.w3, w4=weights.w4,
-        w5=weights.w5, pair_k=empty if loop is None else loop.k, pair_j=empty if loop is None else loop.j,
-        pair_alpha=np.zeros(0) if loop is None else loop.alpha)
+        w5=weights.w5, **_pair_rows(loop, weights))
     search = HeadingSearch(obs=obs, problem=problem, basis=psi_basis, eq10=config.eq10)
     return obs, pos_basis, psi_basis, loop, weights, problem, search, warnings
 
@@ -75,6 +73,8 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None) -> Est
     config = resolve_config(config)
     if not isinstance(survey, Survey):
         raise EstimatorError(f"survey must be an estimator.Survey, got {type(survey).__name__}")
+    if config.weighting == "sigma" and config.variance_iterations > 0:
+        return _fit_variance_components(survey, config, pairs, start)
     obs, pos_basis, psi_basis, loop, weights, problem, search, warnings = prepare(survey, config, pairs)
     # start: the constant-rate heading ψ = ω (t − t_1), exact in the spline via Greville abscissae
     rate0 = 0.0 if loop is None else loop.rate_rad_s
@@ -92,14 +92,15 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None) -> Est
         free_search = HeadingSearch(obs=obs, problem=free, basis=psi_basis, eq10=config.eq10)
         free_result = _outer(free_search, config, c0)
         solves += free_result.inner_solves
-        loop, problem, search, c_new = _repair(obs, config, loop, problem, search, free_result.c_free)
+        loop, problem, search, c_new = _repair(obs, config, loop, problem, search, free_result.c_free,
+                                              weights)
         if c_new is not None:
             c0 = c_new
             notes.append("loop pairs from the track of the heading fitted without loop closure")
     result = _outer(search, config, c0)
     solves += result.inner_solves
     for _ in range(config.loop_refine_iterations if refine else 0):
-        loop, problem, search, c_new = _repair(obs, config, loop, problem, search, result.c_free)
+        loop, problem, search, c_new = _repair(obs, config, loop, problem, search, result.c_free, weights)
         if c_new is None:
             break
         result = _outer(search, config, c_new)
@@ -117,7 +118,49 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None) -> Est
     return est
 
 
-def _repair(obs, config, loop, problem, search, c_free):
+def _fit_variance_components(survey: Survey, config: FitConfig, pairs, start: float) -> Estimate:
+    """Variance-component estimation for the inertial objectives A1 and A2.
+
+    The INS error after back-smoothing is smooth, and the part of it that the position spline can
+    follow is absorbed by x_b(t) without harming the map (x̂ and ẋ̂ err consistently, Eqs. 6, 8).
+    So the stated drift says little about the error A1 and A2 actually see. Each pass sets the σ of
+    A1 (and A2) that the config leaves ``None`` to σ̂² = (residual sum of squares) / (rows − spline
+    dof) of the previous fit, then refits: a simplified variance-component estimate (no redundancy
+    numbers, a fixed number of passes, so not iterated to its fixed point). The DVL σ's stay as
+    stated, since they come from the sensor's specification.
+    """
+    base = config.replace(variance_iterations=0)
+    est = fit(survey, base, pairs=pairs)
+    n_rows = 2 * est.n
+    dof = max(n_rows - 2 * est.position_control_m.shape[0], 1)
+    for _ in range(config.variance_iterations):
+        sig = est.diagnostics["sigmas"]
+        updates = {}
+        if config.sigma_position_m is None:
+            updates["sigma_position_m"] = float(sig["sigma_position_m"] * np.sqrt(est.costs["A1"] / dof))
+        if config.sigma_velocity_m_s is None and "A2" in config.objectives:
+            updates["sigma_velocity_m_s"] = float(sig["sigma_velocity_m_s"]
+                                                  * np.sqrt(est.costs["A2"] / max(n_rows, 1)))
+        updates = {k: max(v, 1e-6) for k, v in updates.items()}
+        est = fit(survey, base.replace(**updates), pairs=pairs)
+    est.diagnostics["variance_iterations"] = config.variance_iterations
+    est.diagnostics["fit_seconds"] = time.perf_counter() - start
+    return dataclasses.replace(est, config=config)
+
+
+def _pair_rows(loop: LoopPairs | None, weights) -> dict:
+    """The InnerProblem's A4 fields for ``loop``: pair indices, α and, when the loop weight is
+    anisotropic, each pair's whitening built from the early track's direction at the pair."""
+    if loop is None:
+        empty = np.zeros(0, dtype=np.int64)
+        return {"pair_k": empty, "pair_j": empty, "pair_alpha": np.zeros(0), "pair_whiten": None}
+    whiten = None
+    if loop.track_b_m is not None:
+        whiten = weights.pair_whitening(loop.track_b_m[loop.j + 1] - loop.track_b_m[loop.j])
+    return {"pair_k": loop.k, "pair_j": loop.j, "pair_alpha": loop.alpha, "pair_whiten": whiten}
+
+
+def _repair(obs, config, loop, problem, search, c_free, weights):
     """Re-pair on the DVL-only track under heading ``c_free`` if it closes better than the current
     pairs' track; returns (loop, problem, search, c_free or None if nothing changed)."""
     c = search.full(c_free)
@@ -132,7 +175,7 @@ def _repair(obs, config, loop, problem, search, c_free):
     if new.k.size == loop.k.size and np.all(new.k == loop.k) and np.all(new.j == loop.j) \
             and np.allclose(new.alpha, loop.alpha, atol=1e-3):
         return loop, problem, search, None
-    problem = dataclasses.replace(problem, pair_k=new.k, pair_j=new.j, pair_alpha=new.alpha)
+    problem = dataclasses.replace(problem, **_pair_rows(new, weights))
     search = HeadingSearch(obs=obs, problem=problem, basis=search.basis, eq10=config.eq10)
     return new, problem, search, c_free
 

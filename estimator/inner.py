@@ -52,6 +52,9 @@ class InnerProblem:
     pair_k: np.ndarray
     pair_j: np.ndarray
     pair_alpha: np.ndarray
+    # (p, 2, 2) square-root weight of each pair (anisotropic loop closure: stiff across the wall,
+    # soft along it); None → the scalar weight w4 on both axes, as in the paper.
+    pair_whiten: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -158,7 +161,12 @@ def assemble(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
         vals = np.concatenate([np.ones(p), -(1 - problem.pair_alpha), -problem.pair_alpha])
         cols = np.concatenate([problem.pair_k, problem.pair_j, problem.pair_j + 1])
         c = sp.coo_array((vals, (np.tile(r, 3), cols)), shape=(p, n)).tocsr()
-        add("A4", sp.kron(c, _I2), sp.csr_array((2 * p, 2 * nc)), np.zeros((p, 2)), problem.w4)
+        a4 = sp.kron(c, _I2)
+        if problem.pair_whiten is None:
+            add("A4", a4, sp.csr_array((2 * p, 2 * nc)), np.zeros((p, 2)), problem.w4)
+        else:  # whitened per pair: L_p (b_k − [(1−α) b_j + α b_{j+1}])
+            add("A4", _block_diag2(problem.pair_whiten) @ a4, sp.csr_array((2 * p, 2 * nc)),
+                np.zeros((p, 2)), 1.0)
     a = sp.vstack(blocks, format="csr")
     y = np.concatenate(rhs)
     a5 = None

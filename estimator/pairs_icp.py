@@ -9,6 +9,10 @@
 3. The late swath (the overlap at the end: from the late sounding that passes closest to the
    start of the track) is aligned onto the early swath (the start of the loop, near the late
    pass) by point-to-plane ICP in yaw + horizontal translation (:func:`estimator.icp.icp_2d`).
+   The drift between the passes is not rigid over the whole overlap, so the late swath is then
+   re-aligned in windows of ±``local_window_s`` (30 s), started from the global result; a window's
+   result is kept only if unflagged and close to the global placement, and the late soundings are
+   placed by interpolating between the windows.
 4. The aligned late DVL soundings are projected onto the early sounding polyline: pairs
    ``(k, j, α)`` with ``b_k = (1 − α) b_j + α b_{j+1}``. ω is then refitted to those pairs, as the
    ``"given"`` source does, to start the outer loop.
@@ -66,6 +70,13 @@ class IcpPairsConfig:
     initial_rotation_rad: float = 0.0       # ICP start relative to the track estimate (tests, studies)
     initial_offset_m: tuple[float, float] = (0.0, 0.0)
     fallback: bool = True                   # on failure use the "track" pairs (else raise)
+    # local refinement: windows of late pings (±local_window_s, centres local_window_s apart),
+    # started from the global alignment; kept only if unflagged and within local_max_shift_m of
+    # the global placement (None: global alignment only)
+    local_window_s: float | None = 30.0
+    local_gate_m: float = 2.0
+    local_max_source_points: int = 5000
+    local_max_shift_m: float = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,12 +93,15 @@ class IcpPairsReport:
     n_late_points: int
     late_sounding_k: np.ndarray                   # the overlap's late soundings
     aligned_late_b_m: np.ndarray | None = None    # their aligned positions (track frame), m
+    n_local_refined: int = 0                      # local alignment windows accepted
 
     def diagnostics(self) -> dict[str, Any]:
         out: dict[str, Any] = {"icp_failed": self.failed, "icp_fallback": self.fallback,
                                "icp_track_rate_rad_s": self.track_rate_rad_s,
                                "icp_early_points": self.n_early_points,
-                               "icp_late_points": self.n_late_points}
+                               "icp_late_points": self.n_late_points,
+                               "icp_local_windows_ok": self.n_local_refined,
+                               "icp_late_soundings": int(self.late_sounding_k.size)}
         if self.icp is not None:
             out.update(self.icp.summary())
         return out
@@ -189,6 +203,7 @@ def icp_loop_pairs(survey: Survey, obs: Observations, config: FitConfig,
     tgt = mbmap.points_b_m[early_mask]
     tgt = tgt[_subsample(tgt.shape[0], settings.max_target_points)]
     icp: IcpResult | None = None
+    tree = normals = None
     reason = ""
     if src.shape[0] < settings.icp.min_inliers or tgt.shape[0] < settings.icp.min_inliers:
         reason = (f"too few multibeam points to align (late swath {src.shape[0]}, early swath "
@@ -203,8 +218,12 @@ def icp_loop_pairs(survey: Survey, obs: Observations, config: FitConfig,
             reason = f"ICP alignment failed ({', '.join(icp.flags)})"
     loop: LoopPairs | None = None
     aligned = None
+    n_local = 0
     if not reason:
         aligned = icp.apply(points[overlap])
+        if settings.local_window_s is not None:
+            aligned, n_local = _refine_locally(settings, icp, src, t_ping[late_mask], tgt, tree, normals,
+                                               obs.t_s[overlap], points[overlap], aligned)
         k, j, alpha, _ = project_onto_track(points, early, overlap, aligned, config.loop_pair_distance_m)
         if k.size < settings.min_pairs:
             reason = (f"after the ICP alignment only {k.size} late soundings lie within "
@@ -225,7 +244,47 @@ def icp_loop_pairs(survey: Survey, obs: Observations, config: FitConfig,
     return IcpPairsReport(pairs=loop, icp=icp, track_rate_rad_s=rate, failed=failed, fallback=failed,
                           warnings=tuple(warnings), n_early_points=int(tgt.shape[0]),
                           n_late_points=int(src.shape[0]), late_sounding_k=overlap,
-                          aligned_late_b_m=aligned)
+                          aligned_late_b_m=aligned, n_local_refined=n_local)
+
+
+def _refine_locally(settings: IcpPairsConfig, global_icp: IcpResult, src: np.ndarray, t_src: np.ndarray,
+                    tgt: np.ndarray, tree: KDTree, normals: np.ndarray, t_k: np.ndarray,
+                    sounding_b: np.ndarray, aligned: np.ndarray) -> tuple[np.ndarray, int]:
+    """Local alignment (the drift between the passes is not rigid over a whole overlap): windows of
+    the late pings, ±``local_window_s`` around centres spaced ``local_window_s`` apart, each
+    re-aligned from the global result. A window's transform is kept only if unflagged and it moves
+    every late sounding of the window by <= ``local_max_shift_m`` from the global placement; else the
+    window uses the global transform. Each sounding's position is interpolated in time between the
+    placements of its two neighbouring window centres. Returns the positions and the number of
+    accepted windows."""
+    from dataclasses import replace
+
+    cfg = replace(settings.icp, gate_start_m=settings.local_gate_m,
+                  max_source_points=settings.local_max_source_points)
+    half = float(settings.local_window_s)
+    centres = np.arange(t_k[0], t_k[-1] + half, half)
+    placed = np.repeat(aligned[None, :, :], centres.size, axis=0)  # (W, K, 2)
+    n_ok = 0
+    for w, tc in enumerate(centres):
+        window = np.abs(t_src - tc) <= half
+        if window.sum() < cfg.min_inliers:
+            continue
+        local = icp_2d(src[window], tgt, cfg, initial_rotation_rad=global_icp.rotation_rad,
+                       initial_offset_m=global_icp.offset_m, target_tree=tree, target_normals=normals)
+        if not local.ok:
+            continue
+        moved = local.apply(sounding_b)
+        near = np.abs(t_k - tc) <= half
+        if np.all(np.linalg.norm(moved[near] - aligned[near], axis=1) <= settings.local_max_shift_m):
+            placed[w] = moved
+            n_ok += 1
+    if centres.size == 1:
+        return placed[0], n_ok
+    pos = np.clip(np.interp(t_k, centres, np.arange(centres.size)), 0, centres.size - 1)
+    lo = np.minimum(np.floor(pos).astype(int), centres.size - 2)
+    a = (pos - lo)[:, None]
+    k = np.arange(t_k.size)
+    return (1 - a) * placed[lo, k] + a * placed[lo + 1, k], n_ok
 
 
 # ---- the registered source and the fit entry point -----------------------------------------------

@@ -21,9 +21,11 @@ stated sensor noise (``survey.nav.drift_fraction``, ``survey.dvl.stated_sigmas()
   model), plus, for the physical model, the integrated white velocity noise
   velocity_noise_m_s × √(Δt_i × ping interval), plus √2 × range_noise_m for the two range vectors.
   A floor of 1 mm keeps every weight finite.
-- **A4, σ_loop_m** (Eq. 15): the two soundings of a pair are the same spot of ice only up to the
-  range noise of both (√2 × range_noise_m) and the chord error of the interpolation between early
-  soundings; the paper reports 0.25 m loop gaps, which we take as the floor. Pairs found on the
+- **A4, σ_loop_m** (Eq. 15), across the wall: the range noise of both soundings (√2 ×
+  range_noise_m) and the chord error of the interpolation between early soundings, at least 5 cm.
+  Along the wall (``sigma_loop_along_m``): pairs found on the DVL-only track inherit their
+  along-track placement from the DVL dead reckoning that A3 already holds, so that component gets
+  no weight (σ = ∞); given or multibeam-aligned pairs are isotropic. Pairs found on the
   DVL-only dead-reckoned track (``pair_source="track"``) are placed with that track's error, which
   accumulates over the loop: the root sum of squares of every interval's A3 σ (≈ 0.15 m × √228 ≈
   2.3 m for the paper's survey) is added in quadrature. Given or ICP pairs keep the floor.
@@ -57,6 +59,17 @@ class RowWeights:
     w5: float
     sigmas: dict[str, float]
     warnings: tuple[str, ...] = ()
+    w4_along: float | None = None  # weight along the early track; None → isotropic w4
+
+    def pair_whitening(self, tangent_b: np.ndarray) -> np.ndarray | None:
+        """(p, 2, 2) square-root weights √w4 n nᵀ + √w4_along t tᵀ for pairs whose early track
+        has unit tangents ``tangent_b`` (p, 2) in b; None when the loop weight is isotropic."""
+        if self.w4_along is None:
+            return None
+        t = tangent_b / np.linalg.norm(tangent_b, axis=1, keepdims=True)
+        nrm = np.stack([-t[:, 1], t[:, 0]], axis=1)
+        return (np.sqrt(self.w4) * np.einsum("pi,pj->pij", nrm, nrm)
+                + np.sqrt(self.w4_along) * np.einsum("pi,pj->pij", t, t))
 
 
 def row_weights(config: FitConfig, survey: Survey, obs: Observations,
@@ -64,8 +77,10 @@ def row_weights(config: FitConfig, survey: Survey, obs: Observations,
     """Weights of every row of A1..A5 for ``config`` (see the module docstring)."""
     n = obs.n
     if config.weighting == "mu":
+        # pairs from the DVL-only track: only their across-wall component (see A4 below)
         return RowWeights(w1=np.ones(n), w2=np.full(n, config.mu2), w3=np.full(n - 1, config.mu3),
-                          w4=float(config.mu4), w5=float(config.mu5), sigmas={})
+                          w4=float(config.mu4), w5=float(config.mu5), sigmas={},
+                          w4_along=0.0 if pairs_from_track and "A3" in config.objectives else None)
     warnings: list[str] = []
     stated = survey.dvl.stated_sigmas()
     drift = survey.nav.drift_fraction
@@ -96,18 +111,28 @@ def row_weights(config: FitConfig, survey: Survey, obs: Observations,
         s3 = np.sqrt((fraction * obs.distance_ice_m) ** 2 + vel_noise**2 * dt * obs.ping_interval_s
                      + 2 * range_noise**2)
     s3 = np.maximum(s3, 1e-3)
-    s4 = max(0.25, np.sqrt(2.0) * range_noise)
-    if pairs_from_track:  # the pairs inherit the DVL dead-reckoning error accumulated over the loop
-        s4 = float(np.hypot(s4, np.sqrt(np.sum(s3**2))))
-    s4 = config.sigma_loop_m or s4
+    # A4 (Eq. 15) is anisotropic. Across the wall a pair is the same ice up to the range noise of
+    # both soundings and the chord error of interpolating between early soundings (spacing² κ / 8,
+    # with κ ≤ 1/(2 × 20 m) for a wall-following vehicle). Along the wall, a pair found on the
+    # DVL-only track ("track") was placed by that track's dead reckoning, i.e. by the very DVL
+    # displacements that A3 already holds: its along-track component carries no new information,
+    # and weighting it would count the DVL twice. Such pairs constrain only the normal component.
+    spacing = float(np.median(obs.distance_ice_m))
+    s4 = config.sigma_loop_m or max(0.05, float(np.hypot(np.sqrt(2.0) * range_noise,
+                                                         spacing**2 / (8 * 40.0))))
+    s4_along = s4
+    if pairs_from_track and "A3" in config.objectives:  # without A3 the along-wall part is news
+        s4_along = config.sigma_loop_along_m or float("inf")
     s5 = config.sigma_center_m or 10.0 * s1 * np.sqrt(n)
     for name, value in (("sigma_position_m", s1), ("sigma_velocity_m_s", s2), ("sigma_loop_m", s4),
-                        ("sigma_center_m", s5)):
-        if not (np.isfinite(value) and value > 0):
+                        ("sigma_loop_along_m", s4_along), ("sigma_center_m", s5)):
+        if not (value > 0) or np.isnan(value) or (np.isinf(value) and name != "sigma_loop_along_m"):
             raise EstimatorError(f"derived {name} = {value!r} must be finite and > 0")
     return RowWeights(w1=np.full(n, 1 / s1**2), w2=np.full(n, 1 / s2**2), w3=1 / s3**2,
                       w4=float(1 / s4**2), w5=float(1 / s5**2),
                       sigmas={"sigma_position_m": float(s1), "sigma_velocity_m_s": float(s2),
                               "sigma_displacement_median_m": float(np.median(s3)),
-                              "sigma_loop_m": float(s4), "sigma_center_m": float(s5)},
-                      warnings=tuple(warnings))
+                              "sigma_loop_m": float(s4), "sigma_loop_along_m": float(s4_along),
+                              "sigma_center_m": float(s5)},
+                      warnings=tuple(warnings),
+                      w4_along=None if s4_along == s4 else float(1 / s4_along**2))  # 1/∞ = 0

@@ -50,19 +50,6 @@ def rms_warp_m(est_xy_m: np.ndarray, true_xy_m: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((aligned - true_xy_m) ** 2, axis=1))))
 
 
-def loop_gaps_m(sounding_xy_m: np.ndarray, pair_k: np.ndarray, pair_j: np.ndarray,
-                pair_alpha: np.ndarray) -> np.ndarray:
-    """Distance between the two estimates of each twice-seen point (Eq. 15, interpolated form):
-    |b_k − [(1−α) b_j + α b_{j+1}]|."""
-    pair_k, pair_j = np.asarray(pair_k, dtype=int), np.asarray(pair_j, dtype=int)
-    alpha = np.asarray(pair_alpha, dtype=float)[:, None]
-    if pair_k.size == 0:
-        return np.zeros(0)
-    j_next = np.minimum(pair_j + 1, len(sounding_xy_m) - 1)
-    early = (1 - alpha) * sounding_xy_m[pair_j] + alpha * sounding_xy_m[j_next]
-    return np.linalg.norm(sounding_xy_m[pair_k] - early, axis=1)
-
-
 def heading_rmse_rad(est_heading_rad: np.ndarray, true_heading_rad: np.ndarray) -> float:
     """RMS heading error after removing the best constant offset (the heading gauge)."""
     diff = np.angle(np.exp(1j * (np.asarray(est_heading_rad) - np.asarray(true_heading_rad))))
@@ -78,8 +65,7 @@ def evaluate(estimate: Any, truth: Any) -> dict[str, float | int]:
     ping = np.asarray(estimate.ping_index, dtype=int)
     est_xy = np.asarray(estimate.sounding_b_m)[:, :2]
     true_xy = np.asarray(truth.dvl_point_b_m)[ping, :2]
-    pairs = np.asarray(estimate.pairs, dtype=float).reshape(-1, 3)  # columns k, j, α
-    gaps = loop_gaps_m(est_xy, pairs[:, 0].astype(int), pairs[:, 1].astype(int), pairs[:, 2])
+    gaps = estimate.loop_gaps_m()
     t_s = np.asarray(estimate.t_s)
     heading_err = heading_rmse_rad(estimate.heading_rad(t_s), truth.heading_at(t_s))
     return {
@@ -88,5 +74,5 @@ def evaluate(estimate: Any, truth: Any) -> dict[str, float | int]:
         "loop_gap_rms_m": float(np.sqrt(np.mean(gaps**2))) if gaps.size else float("nan"),
         "heading_rmse_deg": float(np.degrees(heading_err)),
         "n_soundings": int(ping.size),
-        "n_pairs": int(pairs.shape[0]),
+        "n_pairs": int(np.asarray(estimate.pairs).shape[0]),
     }

@@ -79,7 +79,7 @@ def test_no_loop_closure_pairs_raises():
 
 
 @pytest.mark.parametrize("pairs,match", [(np.zeros((0, 3)), "no loop-closure pairs given"),
-                                         ([[5, 80, 0.5]], r"pairs\[0\]"), ([[60, 3, 1.5]], "alpha"),
+                                         ([[5, 10**6, 0.5]], r"pairs\[0\]"), ([[60, 3, 1.5]], "alpha"),
                                          ([[4, 3, 0.5]], "differ")])
 def test_bad_given_pairs(pairs, match):
     with pytest.raises(EstimatorError, match=match):

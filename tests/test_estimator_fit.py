@@ -14,7 +14,10 @@ CLEAN = make_survey()
 NOISY = make_survey(nav_error_m=5.0, vel_error_m_s=0.01, dvl_vel_noise_m_s=0.01, seed=3, dvl_rate_hz=1.0)
 
 
-def _pairs(syn, interval=10.0):
+DEFAULT_INTERVAL_S = FitConfig().sounding_interval_s
+
+
+def _pairs(syn, interval=DEFAULT_INTERVAL_S):
     return exact_pairs(syn, build_observations(syn.survey, interval).t_s)
 
 
@@ -55,9 +58,12 @@ def test_pairs_from_a_linearly_varying_rate_track():
     assert est.pairs.shape[0] >= 5 and _warp(est, CLEAN) <= 1e-2
 
 
-def test_literal_eq10_is_measurably_worse(clean_paper):
-    literal = fit(CLEAN.survey, method_preset("paper").replace(eq10="literal"), pairs=_pairs(CLEAN))
-    assert _warp(literal, CLEAN) > 0.1 > 100 * _warp(clean_paper, CLEAN)
+def test_literal_eq10_is_measurably_worse():
+    # at 10 s between soundings the vehicle turns ~6° relative to the ice per interval
+    cfg = method_preset("paper").replace(sounding_interval_s=10.0)
+    corrected = fit(CLEAN.survey, cfg, pairs=_pairs(CLEAN, 10.0))
+    literal = fit(CLEAN.survey, cfg.replace(eq10="literal"), pairs=_pairs(CLEAN, 10.0))
+    assert _warp(literal, CLEAN) > 0.1 > 100 * _warp(corrected, CLEAN)
     obs = build_observations(CLEAN.survey, 10.0)
     t = obs.t_ping_s
     psi, rate = CLEAN.motion.heading(t) - CLEAN.motion.heading(t[:1]), CLEAN.motion.rate(t)
@@ -126,13 +132,20 @@ def test_scaling_every_sigma_leaves_the_fit_unchanged():
 
 
 def test_matched_weights_derive_from_the_stated_noise():
-    est = fit(NOISY.survey, "matched", pairs=_pairs(NOISY))
+    stated = method_preset("matched").replace(variance_iterations=0)
+    est = fit(NOISY.survey, stated, pairs=_pairs(NOISY))
     sig = est.diagnostics["sigmas"]
     assert set(sig) >= {"sigma_position_m", "sigma_velocity_m_s", "sigma_loop_m", "sigma_center_m"}
     assert all(v > 0 and np.isfinite(v) for v in sig.values())
     # drift_fraction 0.01 x distance / 4
     assert sig["sigma_position_m"] == pytest.approx(0.01 * est.diagnostics["nav_distance_m"] / 4, rel=1e-6)
     assert _warp(est, NOISY) < 3.0
+    # variance components: the A1 σ is re-estimated from the residuals; the spline absorbs most of
+    # the smooth INS error, so the re-estimate is far below the stated drift-based value
+    vce = fit(NOISY.survey, "matched", pairs=_pairs(NOISY))
+    s1 = vce.diagnostics["sigmas"]["sigma_position_m"]
+    assert s1 < 0.5 * sig["sigma_position_m"]
+    assert _warp(vce, NOISY) < 3.0
 
 
 def test_every_ping_is_a_sounding_when_the_interval_is_short():

@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from experiments.metrics import heading_rmse_rad, loop_gaps_m, rigid_align_2d, rms_warp_m
+from experiments.metrics import heading_rmse_rad, rigid_align_2d, rms_warp_m
 
 angles = st.floats(-np.pi, np.pi)
 offsets = st.floats(-1e4, 1e4)
@@ -36,10 +36,14 @@ def test_rms_warp_of_known_noise():
     assert abs(rms_warp_m(noisy, truth) - 0.5 * np.sqrt(2)) < 0.01
 
 
-def test_loop_gap_interpolates_between_early_soundings():
-    xy = np.array([[0.0, 0.0], [2.0, 0.0], [5.0, 5.0], [1.5, 1.0]])
-    gaps = loop_gaps_m(xy, np.array([3]), np.array([0]), np.array([0.75]))
-    assert np.allclose(gaps, [1.0])
+def test_loop_gap_is_the_distance_to_the_early_pass():
+    from estimator.estimate import track_gaps_m
+
+    # early pass along the north axis, late sounding 1 m east of it between j = 1 and j = 2
+    xy = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [6.0, 0.0], [20.0, 5.0], [3.0, 1.0]])
+    assert np.allclose(track_gaps_m(xy, np.array([[5, 0, 0.3]])), [1.0])
+    # a partner that is wrong along the wall does not change the gap between the passes
+    assert np.allclose(track_gaps_m(xy, np.array([[5, 2, 0.9]])), [1.0])
 
 
 def test_heading_rmse_removes_the_gauge_and_wraps():

@@ -38,11 +38,11 @@ methods = ["paper", "baseline"]
 
 [[study]]
 name = "broken"
-description = "200 position elements over a ~10-minute loop: knot spans without soundings"
+description = "5000 position elements over a ~10-minute loop: knot spans without soundings"
 methods = ["paper"]
 seeds = 1
 [study.method_overrides]
-position_elements = 200
+position_elements = 5000
 """
 N_RUNS = 5
 
@@ -79,7 +79,7 @@ def test_reference_records_the_failed_run_and_completes_the_rest(reference):
     frame = pd.read_parquet(out / "runs.parquet")
     assert len(frame) == N_RUNS and len(list((out / "runs").glob("*.json"))) == N_RUNS
     failed = frame[frame["status"] == "error"]
-    assert list(failed["fit.position_elements"]) == [200]
+    assert list(failed["fit.position_elements"]) == [5000]
     assert "Error" in failed["error"].iloc[0] and "span" in failed["error"].iloc[0]
     ok = frame[frame["status"] == "ok"]
     assert (ok["rms_warp_m"] > 0).all() and ok["rms_warp_m"].notna().all()
