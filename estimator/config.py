@@ -31,7 +31,7 @@ _CHOICES = {
     "outer": ("varpro", "gradient"),
     "eq10": ("corrected", "literal"),
     # "icp" (multibeam alignment) is registered by estimator.pairs_icp; see estimator.loop_closure
-    "pair_source": ("track", "given", "icp"),
+    "pair_source": ("auto", "track", "given", "icp"),
 }
 
 
@@ -69,7 +69,8 @@ class FitConfig:
     objectives: tuple[str, ...] = OBJECTIVES
     outer: str = "varpro"
     eq10: str = "corrected"
-    pair_source: str = "track"
+    # "auto": multibeam alignment ("icp") when the survey recorded multibeam, else the DVL track
+    pair_source: str = "auto"
     # outer loop
     outer_max_iterations: int = 200
     outer_tolerance: float = 1e-12

@@ -52,7 +52,8 @@ def prepare(survey: Survey, config: FitConfig, pairs=None):
             raise
         loop = None
         warnings.append(f"no loop closure ({exc}); heading search starts from zeros")
-    weights = row_weights(config, survey, obs, pairs_from_track=loop is not None and loop.source == "track")
+    from_track = loop is not None and loop.source.startswith("track")
+    weights = row_weights(config, survey, obs, pairs_from_track=from_track)
     warnings.extend(weights.warnings)
     problem = inner.InnerProblem(
         pos_ned_m=obs.pos_ned_m[:, :2], vel_ned_m_s=obs.vel_ned_m_s[:, :2],
@@ -73,6 +74,13 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None) -> Est
     config = resolve_config(config)
     if not isinstance(survey, Survey):
         raise EstimatorError(f"survey must be an estimator.Survey, got {type(survey).__name__}")
+    if config.pair_source == "auto" and pairs is None:  # multibeam alignment when there is one
+        config = config.replace(pair_source="icp" if survey.multibeam is not None else "track")
+    if config.pair_source == "icp" and pairs is None:
+        from estimator import pairs_icp
+
+        if not pairs_icp.survey_is_bound():
+            return pairs_icp.fit_icp(survey, config)
     if config.weighting == "sigma" and config.variance_iterations > 0:
         return _fit_variance_components(survey, config, pairs, start)
     obs, pos_basis, psi_basis, loop, weights, problem, search, warnings = prepare(survey, config, pairs)

@@ -37,7 +37,7 @@ from estimator.errors import EstimatorError
 class IcpConfig:
     """ICP settings. Lengths in m, angles in rad."""
 
-    max_iterations: int = 60
+    max_iterations: int = 100
     gate_start_m: float = 25.0           # first correspondence gate (point distance), m
     gate_min_m: float = 0.5              # the gate never shrinks below this
     gate_scale: float = 4.0              # gate = gate_scale × robust scale of the point distances

@@ -298,6 +298,11 @@ class _Binding:
 _BINDING: contextvars.ContextVar[_Binding | None] = contextvars.ContextVar("icp_binding", default=None)
 
 
+def survey_is_bound() -> bool:
+    """True inside :func:`fit_icp` (the ICP source can reach the survey's multibeam)."""
+    return _BINDING.get() is not None
+
+
 def icp_pair_source(obs: Observations, config: FitConfig, given: np.ndarray | None) -> LoopPairs:
     """The registry entry for ``pair_source="icp"`` (needs the survey bound by :func:`fit_icp`)."""
     binding = _BINDING.get()

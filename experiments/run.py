@@ -21,11 +21,10 @@ import tomllib
 from collections.abc import Mapping
 from typing import Any
 
-SPEC_KEYS = ("scenario", "scenario_overrides", "method", "method_overrides", "seed")
-
-# Methods whose fit reads the multibeam. Every other method runs on a DVL-only simulation, which
-# records exactly the same DVL and nav data (each sensor has its own random stream).
-_MULTIBEAM_METHODS: frozenset[str] = frozenset()
+SPEC_KEYS = ("scenario", "scenario_overrides", "method", "method_overrides", "seed", "maps")
+# A run simulates the multibeam only when it is used: by the fit (pair_source "icp") or for the 3-D
+# map metrics ("maps": true). Otherwise the survey is DVL-only, which records exactly the same DVL
+# and nav data (each sensor has its own random stream), and pair_source "auto" means "track".
 
 
 def normalise_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
@@ -39,7 +38,10 @@ def normalise_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
         "method": str(spec.get("method", "paper")),
         "method_overrides": dict(spec.get("method_overrides") or {}),
         "seed": spec.get("seed", 0),
+        "maps": spec.get("maps", False),
     }
+    if not isinstance(out["maps"], bool):
+        raise ValueError(f"run spec key 'maps' = {out['maps']!r}: must be true or false")
     if not isinstance(out["seed"], int) or isinstance(out["seed"], bool) or out["seed"] < 0:
         raise ValueError(f"run spec key 'seed' = {out['seed']!r}: must be an integer >= 0")
     return out
@@ -82,6 +84,7 @@ def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
         "scenario": spec["scenario"],
         "method": spec["method"],
         "seed": spec["seed"],
+        "maps": spec["maps"],
         "scenario_overrides": json.dumps(spec["scenario_overrides"], sort_keys=True),
         "method_overrides": json.dumps(spec["method_overrides"], sort_keys=True),
         **_flat_overrides("scenario", spec["scenario_overrides"]),
@@ -96,7 +99,7 @@ def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
         from experiments.metrics import evaluate
 
         scenario, config = _build(spec)
-        if spec["method"] not in _MULTIBEAM_METHODS:
+        if not (spec["maps"] or config.pair_source == "icp"):
             scenario = scenario.with_overrides({"multibeam.enabled": False})
         start = time.perf_counter()
         survey, truth = _simulate_cached(scenario.to_toml(), spec["seed"])
@@ -105,6 +108,13 @@ def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
         estimate = fit(survey, config)
         row["fit_seconds"] = time.perf_counter() - start
         row.update(evaluate(estimate, truth))
+        if spec["maps"]:
+            from experiments.map_metrics import evaluate_map
+
+            row.update(evaluate_map(estimate, survey, truth))
+        row["pair_source"] = estimate.diagnostics.get("pair_source")
+        if "icp_failed" in estimate.diagnostics:
+            row["icp_failed"] = bool(estimate.diagnostics["icp_failed"])
         diagnostics = estimate.diagnostics
         for name in ("outer_iterations", "inner_solves", "converged", "condition_estimate"):
             if name in diagnostics:
@@ -160,6 +170,9 @@ def main(argv: list[str] | None = None) -> int:
                         "e.g. --set motion.heading_rate_range_deg_h=[24,48]")
     parser.add_argument("--fit", dest="fit_set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a FitConfig field (repeatable), e.g. --fit position_elements=8")
+    parser.add_argument("--maps", action="store_true",
+                        help="also simulate the multibeam and add the 3-D map metrics (map_rms_m, "
+                        "mesh_rms_m, ...) to the row")
     parser.add_argument("--json", action="store_true",
                         help="print the row as one JSON object (default: a readable summary)")
     args = parser.parse_args(argv)
@@ -170,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
             "method": args.method,
             "scenario_overrides": _parse_assignments(args.scenario_set, "--set"),
             "method_overrides": _parse_assignments(args.fit_set, "--fit"),
+            "maps": args.maps,
         }
         validate_spec(spec)
     except ValueError as exc:

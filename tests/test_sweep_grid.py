@@ -44,10 +44,11 @@ def test_shipped_grids_are_valid_and_not_crossed_for_the_baseline():
     grid = load_grid(GRIDS / "paper-study.toml")
     per_study = grid.study_runs()
     assert len(per_study["structure"]) == (12 + 12 + 1) * 10
-    assert methods_of(per_study["mu3"]) == {"paper": 70, "baseline": 10}  # no A3 in the baseline
-    assert methods_of(per_study["mu4"]) == {"paper": 70, "baseline": 70}  # A4 weighs the baseline too
-    # The preset's own values (elements 4, degree 3, mu3 1e5, mu4 1e4) are one run, not three.
-    assert len(study) == 250 + 60 + 120
+    assert methods_of(per_study["mu3"]) == {"paper": 40}  # the baseline has no A3
+    assert methods_of(per_study["mu4"]) == {"paper": 40, "baseline": 40}  # A4 weighs the baseline too
+    # The preset's own values (elements 4, degree 3, mu3 1e5, mu4 1e4) are one run, not three:
+    # the mu3 study adds 3 × 10 new paper runs, the mu4 study 3 × 10 paper and 3 × 10 baseline.
+    assert len(study) == 250 + 30 + 60
     assert len({spec_identity(r.spec) for r in study}) == len(study)
     for run in study:
         if run.spec["method"] == "baseline":
