@@ -172,15 +172,21 @@ def _project(points: np.ndarray, j: np.ndarray, query: np.ndarray) -> tuple[np.n
     return alpha, dist
 
 
+def early_late_passes(obs: Observations, config: FitConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Sounding indices of the early pass (arc fraction ≤ loop_early_fraction) and of the late
+    pass (≥ 1 − loop_late_fraction), where the loop-closure overlap is looked for."""
+    frac = _arc_fraction(obs, obs.t_s)
+    return (np.flatnonzero(frac <= config.loop_early_fraction),
+            np.flatnonzero(frac >= 1 - config.loop_late_fraction))
+
+
 def pairs_on_track(obs: Observations, config: FitConfig, rate: float, source: str = "track",
                    points: np.ndarray | None = None) -> LoopPairs:
     """Pairs (k, j, α, distance) of late soundings near the early track of ``points`` (n, 2; by
     default the DVL track under the constant rate ψ = ω (t − t_1))."""
     if points is None:
         points = _sounding_track(obs, rate)
-    frac = _arc_fraction(obs, obs.t_s)
-    early = np.flatnonzero(frac <= config.loop_early_fraction)
-    late = np.flatnonzero(frac >= 1 - config.loop_late_fraction)
+    early, late = early_late_passes(obs, config)
     if early.size < 2 or late.size < 1:
         raise EstimatorError("no loop-closure pairs found: too few soundings in the early or late pass "
                              f"({early.size} early, {late.size} late)")

@@ -45,11 +45,11 @@ from estimator.errors import EstimatorError
 from estimator.icp import IcpConfig, IcpResult, estimate_normals, icp_2d
 from estimator.loop_closure import (
     LoopPairs,
-    _arc_fraction,
     _overlap,
     _project,
     _sounding_track,
     constant_rate_from_track,
+    early_late_passes,
     given_pairs,
     pairs_on_track,
     register_pair_source,
@@ -169,9 +169,7 @@ def icp_loop_pairs(survey: Survey, obs: Observations, config: FitConfig,
     settings = IcpPairsConfig() if settings is None else settings
     rate = constant_rate_from_track(obs, config) if rate_rad_s is None else float(rate_rad_s)
     points = _sounding_track(obs, rate)
-    frac = _arc_fraction(obs, obs.t_s)
-    early = np.flatnonzero(frac <= config.loop_early_fraction)
-    late = np.flatnonzero(frac >= 1 - config.loop_late_fraction)
+    early, late = early_late_passes(obs, config)
     if early.size < 2 or late.size < 1:
         raise EstimatorError("pair_source 'icp': no overlap at the end of the survey (too few soundings "
                              f"in the early or late pass: {early.size} early, {late.size} late)")
