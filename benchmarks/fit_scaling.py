@@ -1,24 +1,39 @@
 """How the estimator's cost grows with the number of soundings n.
 
-    python -m benchmarks.fit_scaling [--sizes 500 2000 11400 50000] [--repeat 3]
+    python -m benchmarks.fit_scaling [--sizes 500 1000 2000 11400 50000] [--repeat 3] [--no-outer]
 
 Side by side, in one run, on analytic surveys of the paper's size (an elliptical iceberg of
 ≈ 3.4 km perimeter circled once in ≈ 38 min) with the DVL rate raised to give n soundings (every
-ping a sounding):
+ping a sounding). Each size runs in its own subprocess (so its peak memory, ``ru_maxrss``, is its own):
 
-- the inner solve (Eqs. 12–17: assembly + sparse factorisation + solve) at one heading;
-- the whole fit (``fit(survey, "paper")``: observations, loop closure, variable projection);
-- the paper's dense pseudoinverse (Eq. 17, ``numpy.linalg.pinv``) at n ≤ 1000.
+- one inner solve (Eqs. 12–17) at one heading, on the structured path (banded Cholesky in RCM order,
+  A5 by Woodbury, Schur complement for P; :mod:`estimator.structured`) and on the generic sparse
+  path (explicit assembly + ``splu``, :func:`estimator.inner.solve_generic`, the oracle);
+- the whole fit (``fit(survey, "paper")``: observations, loop closure, variable projection), with
+  the structured path and with the pre-structured "oracle" path (generic inner solve and the
+  cumulative-Simpson Eq. 10), checking that both reach the same cost (≤ 1e-9 relative) and the same
+  map (≤ 1e-4 m);
+- the paper's dense pseudoinverse (Eq. 17, ``numpy.linalg.pinv``) at n ≤ 1000;
+- inner factorisations per fit (one per outer evaluation; the Jacobian reuses it) and Gauss–Newton
+  (LM) iterations;
+- the peak resident memory of a subprocess that builds the survey and runs one structured fit.
 
-Prints a Markdown table of times and ratios and the fitted time-scaling exponents (log–log slope).
+Prints a Markdown table of times and ratios, the fitted time-scaling exponents (log–log slope),
+and the load average before and after (the machine may be shared).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
 import time
 from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LOOP_S, OVERLAP = 2150.0, 0.06
 
 
 def _median_time(fn, repeat: int) -> float:
@@ -31,60 +46,177 @@ def _median_time(fn, repeat: int) -> float:
     return times[len(times) // 2]
 
 
-def run(sizes: list[int], repeat: int) -> list[dict]:
-    import numpy as np
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+def scenario(n: int):
+    """The synthetic survey with ≈ n soundings and the benchmark's fit configuration."""
+    sys.path.insert(0, str(ROOT / "tests"))
     from synthetic import make_survey
 
-    from estimator import fit, method_preset
+    from estimator import method_preset
+
+    rate_hz = (n - 1) / (LOOP_S * (1 + OVERLAP))   # n soundings: every ping from t = 0
+    syn = make_survey(a_m=600.0, b_m=350.0, standoff_m=30.0, loop_period_s=LOOP_S,
+                      overlap_fraction=OVERLAP, dvl_rate_hz=rate_hz, nav_error_m=5.0,
+                      dvl_vel_noise_m_s=0.005, seed=1)
+    config = method_preset("paper").replace(sounding_interval_s=0.5 / rate_hz, pair_source="track")
+    return syn, config
+
+
+class oracle_path:
+    """Context: the fit as before the structured solver (generic sparse inner solve, Eq. 10 by
+    cumulative Simpson per heading). Used only to check that the structured path is the same."""
+
+    def __enter__(self):
+        from estimator import inner, outer
+
+        self._saved = (inner.solve, outer.segment_integrator)
+        inner.solve = inner.solve_generic
+        outer.segment_integrator = lambda obs: None
+        return self
+
+    def __exit__(self, *exc):
+        from estimator import inner, outer
+
+        inner.solve, outer.segment_integrator = self._saved
+        return False
+
+
+def worker_time(n: int, repeat: int) -> dict:
+    import numpy as np
+
+    from estimator import fit
     from estimator import inner as inner_mod
     from estimator.fit import prepare
+    from estimator.observations import displacements
 
-    loop_s, overlap = 2150.0, 0.06
-    duration = loop_s * (1 + overlap)
+    syn, config = scenario(n)
+    obs, _, _, _, _, problem, search, _ = prepare(syn.survey, config)
+    c = np.r_[0.0, 2e-4 * (search.basis.greville_s()[1:] - obs.t_s[0])]
+    psi_ping, rate_ping = search.basis_ping @ c, search.dbasis_ping @ c
+    d, _ = displacements(obs, psi_ping, rate_ping, "corrected")
+    psi, rate = psi_ping[obs.sel], rate_ping[obs.sel]
+    start = time.perf_counter()
+    inner_mod.structure(problem)                       # the once-per-problem pattern and ordering
+    t_structure = time.perf_counter() - start
+    t_inner = _median_time(lambda: inner_mod.solve(problem, psi, rate, d), max(repeat, 5))
+    t_generic = _median_time(lambda: inner_mod.solve_generic(problem, psi, rate, d), repeat)
+    a = inner_mod.solve(problem, psi, rate, d)
+    b = inner_mod.solve_generic(problem, psi, rate, d)
+    inner_dtheta = float(np.abs(a.internal_theta - b.internal_theta).max())
+    t_pinv = float("nan")
+    if obs.n <= 1000:
+        dense, y = inner_mod.dense_system(problem, psi, rate, d)
+        t_pinv = _median_time(lambda: np.linalg.pinv(dense) @ y, 1)
+    est = fit(syn.survey, config)                      # warm-up (imports, caches)
+    fits = []
+
+    def whole():
+        fits.append(fit(syn.survey, config))
+
+    t_fit = _median_time(whole, repeat)
+    est = fits[-1]
+    from estimator import structured
+
+    # count factorisations (one per outer evaluation) and Jacobians (one per Gauss–Newton/LM
+    # iteration, over every outer run of the fit: the pass without loop closure and the main one)
+    counted = {"factor": 0, "jacobian": 0}
+    factor, jacobian = structured.Structure.factor, inner_mod.heading_jacobian
+
+    def counting_factor(self, *args):
+        counted["factor"] += 1
+        return factor(self, *args)
+
+    def counting_jacobian(*args):
+        counted["jacobian"] += 1
+        return jacobian(*args)
+
+    structured.Structure.factor, inner_mod.heading_jacobian = counting_factor, counting_jacobian
+    try:
+        fit(syn.survey, config)
+    finally:
+        structured.Structure.factor, inner_mod.heading_jacobian = factor, jacobian
+    with oracle_path():
+        start = time.perf_counter()
+        ref = fit(syn.survey, config)
+        t_fit_oracle = time.perf_counter() - start
+    return {"n": obs.n, "bandwidth": inner_mod.structure(problem).bandwidth,
+            "structure_s": t_structure, "inner_s": t_inner, "generic_s": t_generic, "pinv_s": t_pinv,
+            "fit_s": t_fit, "fit_oracle_s": t_fit_oracle,
+            "inner_dtheta_m": inner_dtheta,
+            "map_diff_m": float(np.abs(est.sounding_b_m - ref.sounding_b_m).max()),
+            "cost_rel": abs(est.total_cost - ref.total_cost) / ref.total_cost,
+            "factorisations": counted["factor"],
+            "jacobians": counted["jacobian"],
+            "outer_iterations": est.diagnostics["outer_iterations"],
+            "fit_breakdown_s": {"fit_seconds": est.diagnostics["fit_seconds"]}}
+
+
+def worker_memory(n: int) -> dict:
+    import resource
+
+    from estimator import fit
+
+    syn, config = scenario(n)
+    fit(syn.survey, config)
+    return {"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
+def _subprocess(args: list[str]) -> dict:
+    out = subprocess.run([sys.executable, "-m", "benchmarks.fit_scaling", *args], cwd=ROOT,
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def run(sizes: list[int], repeat: int) -> list[dict]:
     rows = []
     for n in sizes:
-        rate_hz = n / duration
-        syn = make_survey(a_m=600.0, b_m=350.0, standoff_m=30.0, loop_period_s=loop_s,
-                          overlap_fraction=overlap, dvl_rate_hz=rate_hz, nav_error_m=5.0,
-                          dvl_vel_noise_m_s=0.005, seed=1)
-        config = method_preset("paper").replace(sounding_interval_s=0.5 / rate_hz)
-        obs, _, _, _, _, problem, search, _ = prepare(syn.survey, config)
-        c = np.r_[0.0, 2e-4 * (search.basis.greville_s()[1:] - obs.t_s[0])]
-        psi_ping, rate_ping = search.basis_ping @ c, search.dbasis_ping @ c
-        from estimator.observations import displacements
-
-        d, _ = displacements(obs, psi_ping, rate_ping, "corrected")
-        psi, rate = psi_ping[obs.sel], rate_ping[obs.sel]
-        t_inner = _median_time(lambda: inner_mod.solve(problem, psi, rate, d), repeat)  # noqa: B023
-        est = None
-
-        def whole():
-            nonlocal est
-            est = fit(syn.survey, config)  # noqa: B023
-
-        t_fit = _median_time(whole, max(1, repeat - 1))
-        t_pinv = float("nan")
-        if obs.n <= 1000:
-            dense, y = inner_mod.dense_system(problem, psi, rate, d)
-            t_pinv = _median_time(lambda: np.linalg.pinv(dense) @ y, 1)  # noqa: B023
-        rows.append({"n": obs.n, "inner_s": t_inner, "fit_s": t_fit, "pinv_s": t_pinv,
-                     "inner_solves": est.diagnostics["inner_solves"],
-                     "outer_iterations": est.diagnostics["outer_iterations"]})
+        row = _subprocess(["--worker", str(n), "--repeat", str(repeat)])
+        row.update(_subprocess(["--worker-memory", str(n)]))
+        rows.append(row)
     return rows
+
+
+def table(rows: list[dict]) -> str:
+    import numpy as np
+
+    lines = ["| n | structured inner (s) | generic inner (s) | generic / structured | dense pinv Eq. 17 (s) "
+             "| pinv / structured | whole fit (s) | oracle fit (s) | factorisations / Jacobians per fit "
+             "| peak RSS (MB) | max Δmap (m) | Δcost (rel) |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        has_pinv = np.isfinite(r["pinv_s"])
+        pinv = f"{r['pinv_s']:.3f}" if has_pinv else "—"
+        ratio = f"{r['pinv_s'] / r['inner_s']:.0f}×" if has_pinv else "—"
+        lines.append(
+            f"| {r['n']} | {r['inner_s']:.4f} | {r['generic_s']:.4f} | {r['generic_s'] / r['inner_s']:.1f}× "
+            f"| {pinv} | {ratio} | {r['fit_s']:.3f} | {r['fit_oracle_s']:.3f} "
+            f"| {r['factorisations']} / {r['jacobians']} | {r['peak_rss_mb']:.0f} "
+            f"| {r['map_diff_m']:.1e} | {r['cost_rel']:.1e} |")
+    n = np.array([r["n"] for r in rows], dtype=float)
+    if n.size >= 2:
+        slope = {key: np.polyfit(np.log(n), np.log([r[key] for r in rows]), 1)[0]
+                 for key in ("inner_s", "generic_s", "fit_s", "fit_oracle_s")}
+        lines += ["", f"time-scaling exponent (log-log slope over n = {int(n.min())}…{int(n.max())}): "
+                  f"structured inner {slope['inner_s']:.2f}, generic inner {slope['generic_s']:.2f}, "
+                  f"whole fit {slope['fit_s']:.2f}, oracle whole fit {slope['fit_oracle_s']:.2f}"]
+    ok_map = all(r["map_diff_m"] <= 1e-4 for r in rows)
+    ok_cost = all(r["cost_rel"] <= 1e-9 for r in rows)
+    lines.append(f"structured vs oracle path: maps agree within 1e-4 m: {'yes' if ok_map else 'NO'}; "
+                 f"costs within 1e-9 relative: {'yes' if ok_cost else 'NO'}; "
+                 f"max inner Δθ {max(r['inner_dtheta_m'] for r in rows):.1e} m; "
+                 f"RCM half-bandwidths {[r['bandwidth'] for r in rows]}")
+    return "\n".join(lines)
 
 
 def outer_comparison() -> str:
     """Variable projection vs the paper's gradient descent on the same survey and pairs."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    sys.path.insert(0, str(ROOT / "tests"))
     from synthetic import make_survey
 
     from estimator import fit, method_preset
 
     syn = make_survey(a_m=600.0, b_m=350.0, standoff_m=30.0, loop_period_s=2150.0, overlap_fraction=0.06,
                       dvl_rate_hz=1.0, nav_error_m=5.0, vel_error_m_s=0.01, dvl_vel_noise_m_s=0.01, seed=2)
-    config = method_preset("paper")
+    config = method_preset("paper").replace(pair_source="track")
     pairs = fit(syn.survey, config).pairs
     out = {}
     for outer in ("varpro", "gradient"):
@@ -105,35 +237,30 @@ def outer_comparison() -> str:
         "same cost within 1e-6)"])
 
 
-def table(rows: list[dict]) -> str:
-    import numpy as np
-
-    lines = ["| n soundings | inner solve (s) | whole fit (s) | inner solves | dense pinv Eq. 17 (s) "
-             "| pinv / inner |", "|---:|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        pinv = "—" if not np.isfinite(r["pinv_s"]) else f"{r['pinv_s']:.3f}"
-        ratio = "—" if not np.isfinite(r["pinv_s"]) else f"{r['pinv_s'] / r['inner_s']:.0f}×"
-        lines.append(f"| {r['n']} | {r['inner_s']:.4f} | {r['fit_s']:.3f} | {r['inner_solves']} | {pinv} "
-                     f"| {ratio} |")
-    n = np.array([r["n"] for r in rows], dtype=float)
-    if n.size >= 2:
-        e_inner = np.polyfit(np.log(n), np.log([r["inner_s"] for r in rows]), 1)[0]
-        e_fit = np.polyfit(np.log(n), np.log([r["fit_s"] for r in rows]), 1)[0]
-        lines.append("")
-        lines.append(f"time-scaling exponent (log-log slope): inner solve {e_inner:.2f}, "
-                     f"whole fit {e_fit:.2f}")
-    return "\n".join(lines)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.fit_scaling", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 11400, 50000])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000, 11400, 50000])
     parser.add_argument("--repeat", type=int, default=3, help="timings are medians of this many runs")
+    parser.add_argument("--no-outer", action="store_true", help="skip the varpro vs gradient comparison")
+    parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--worker-memory", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    print(table(run(args.sizes, args.repeat)))
-    print()
-    print(outer_comparison())
+    if args.worker is not None:
+        print(json.dumps(worker_time(args.worker, args.repeat)))
+        return 0
+    if args.worker_memory is not None:
+        print(json.dumps(worker_memory(args.worker_memory)))
+        return 0
+    load0 = os.getloadavg()
+    rows = run(args.sizes, args.repeat)
+    load1 = os.getloadavg()
+    print(table(rows))
+    print(f"\nload average (1/5/15 min) before {load0[0]:.2f}/{load0[1]:.2f}/{load0[2]:.2f}, "
+          f"after {load1[0]:.2f}/{load1[1]:.2f}/{load1[2]:.2f} on {os.cpu_count()} CPUs")
+    if not args.no_outer:
+        print()
+        print(outer_comparison())
     return 0
 
 

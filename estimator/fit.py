@@ -35,8 +35,17 @@ def resolve_config(config: str | FitConfig) -> FitConfig:
     raise EstimatorError(f"config = {config!r} must be a method name or a FitConfig")
 
 
+def resolve_pair_source(config: FitConfig, survey: Survey, pairs=None) -> FitConfig:
+    """``pair_source="auto"``: multibeam alignment ("icp") when the survey recorded multibeam,
+    else the DVL track ("track"). Given pairs always win."""
+    if config.pair_source != "auto" or pairs is not None:
+        return config
+    return config.replace(pair_source="icp" if survey.multibeam is not None else "track")
+
+
 def prepare(survey: Survey, config: FitConfig, pairs=None):
     """Steps 1–4: observations, bases, pairs, the inner problem and the heading search."""
+    config = resolve_pair_source(config, survey, pairs)
     obs = build_observations(survey, config.sounding_interval_s)
     t1, tn = float(obs.t_s[0]), float(obs.t_s[-1])
     pos_basis = SplineBasis(t1, tn, config.position_degree, config.position_elements, name="position spline")
@@ -74,8 +83,7 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None) -> Est
     config = resolve_config(config)
     if not isinstance(survey, Survey):
         raise EstimatorError(f"survey must be an estimator.Survey, got {type(survey).__name__}")
-    if config.pair_source == "auto" and pairs is None:  # multibeam alignment when there is one
-        config = config.replace(pair_source="icp" if survey.multibeam is not None else "track")
+    config = resolve_pair_source(config, survey, pairs)
     if config.pair_source == "icp" and pairs is None:
         from estimator import pairs_icp
 

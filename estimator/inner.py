@@ -14,10 +14,16 @@ each weighted by √w (Eq. 1). Eq. 17 is solved without a pseudoinverse: the nor
 A1..A4 are sparse; the one dense row pair A5 enters as a rank-2 Woodbury term, and the few position
 control points (ordered last) are eliminated through a small dense Schur complement
 (:class:`NormalSolver`). Cost and memory grow linearly in n.
+
+:func:`solve` takes the structured path (:mod:`estimator.structured`: the heading-independent pattern
+built once per problem, a banded Cholesky of the b–b block in reverse Cuthill–McKee order, A applied
+matrix-free); :func:`solve_generic` is the explicit sparse assembly + ``splu`` path, kept as the
+oracle and as the fallback when the pattern is not banded.
 """
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,8 +31,8 @@ import scipy.sparse as sp
 from scipy.linalg import cho_factor, cho_solve
 from scipy.sparse.linalg import splu
 
+from estimator import structured
 from estimator.errors import EstimatorError
-from estimator.observations import perp, rotate
 
 _I2 = sp.identity(2, format="csr")
 
@@ -71,16 +77,19 @@ class InnerProblem:
 
 @dataclass(frozen=True, eq=False)
 class InnerSolution:
-    """θ* and its residuals. ``residual`` is whitened: √w (Aθ − y), stacked A1..A5 (present ones)."""
+    """θ* and its residuals. ``residual`` is whitened: √w (Aθ − y), stacked A1..A5 (present ones).
+
+    ``system`` is the factorised normal matrix N = AᵀWA under this heading together with the
+    whitened operator A: a :class:`estimator.structured.Heading` (the structured path) or a
+    :class:`SparseSystem` (the generic sparse path, kept as the oracle).
+    """
 
     control_points_m: np.ndarray   # (N_x, 2)
     sounding_b_m: np.ndarray       # (n, 2)
     residual: np.ndarray
     costs: dict[str, float]
     rows: dict[str, slice]
-    matrix: sp.csr_array           # whitened sparse rows (A1..A4), internal column order
-    a5: np.ndarray | None          # whitened A5 (2 × unknowns) as U^T, or None
-    lu: NormalSolver               # factorised normal matrix
+    system: object
 
     @property
     def total_cost(self) -> float:
@@ -95,16 +104,84 @@ class InnerSolution:
     def internal_theta(self) -> np.ndarray:
         return np.concatenate([self.sounding_b_m.ravel(), self.control_points_m.ravel()])
 
+    @property
+    def matrix(self) -> sp.csr_array:
+        """Whitened sparse rows A1..A4, internal column order (built on request on the structured path)."""
+        return self.system.sparse()[0]
+
+    @property
+    def a5(self) -> np.ndarray | None:
+        """Whitened A5 (2 × unknowns), or None."""
+        return self.system.sparse()[1]
+
     def solve_normal(self, rhs: np.ndarray) -> np.ndarray:
         """N⁻¹ rhs for the full normal matrix N = AᵀWA (A5 included); rhs (unknowns,) or (unknowns, k)."""
-        return self.lu.solve(rhs)
+        return self.system.solve(rhs)
 
     def apply_matrix(self, x: np.ndarray) -> np.ndarray:
         """Whitened A x (all rows including A5), internal column order."""
+        return self.system.apply(x)
+
+    def apply_matrix_t(self, r: np.ndarray) -> np.ndarray:
+        """Whitened Aᵀ r (r over all rows including A5), internal column order."""
+        return self.system.apply_t(r)
+
+
+class SparseSystem:
+    """The generic path's system: explicit sparse A (A1..A4), dense A5 rows and a :class:`NormalSolver`."""
+
+    def __init__(self, matrix: sp.csr_array, a5: np.ndarray | None, lu: NormalSolver) -> None:
+        self.matrix, self.a5_rows, self.lu = matrix, a5, lu
+
+    def sparse(self) -> tuple[sp.csr_array, np.ndarray | None]:
+        return self.matrix, self.a5_rows
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        return self.lu.solve(rhs)
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
         out = self.matrix @ x
-        if self.a5 is not None:
-            out = np.concatenate([out, _mm(self.a5, x)])
+        if self.a5_rows is not None:
+            out = np.concatenate([out, _mm(self.a5_rows, x)])
         return out
+
+    def apply_t(self, r: np.ndarray) -> np.ndarray:
+        m = self.matrix.shape[0]
+        out = self.matrix.T @ r[:m]
+        if self.a5_rows is not None:
+            out = out + np.einsum("ji,j...->i...", self.a5_rows, r[m:])
+        return out
+
+    def normal_abs_colsum(self) -> np.ndarray:
+        col = np.asarray(abs(self.matrix.T @ self.matrix).sum(axis=0)).ravel()
+        if self.a5_rows is not None:  # A5 entries are all >= 0
+            col = col + np.einsum("ij,i->j", self.a5_rows, self.a5_rows.sum(axis=1))
+        return col
+
+
+class _StructuredSystem:
+    """Adapter: a factored :class:`estimator.structured.Heading` as an InnerSolution system."""
+
+    def __init__(self, heading: structured.Heading) -> None:
+        self.heading = heading
+        self._sparse = None
+
+    def sparse(self) -> tuple[sp.csr_array, np.ndarray | None]:
+        if self._sparse is None:
+            self._sparse = self.heading.st.sparse_matrix(self.heading)
+        return self._sparse
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        return self.heading.solve(rhs)
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        return self.heading.st.apply(self.heading, np.asarray(x, dtype=np.float64))
+
+    def apply_t(self, r: np.ndarray) -> np.ndarray:
+        return self.heading.st.apply_t(self.heading, np.asarray(r, dtype=np.float64))
+
+    def normal_abs_colsum(self) -> np.ndarray:
+        return self.heading.normal_abs_colsum()
 
 
 def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -227,9 +304,57 @@ class NormalSolver:
         return np.concatenate([t - _mm(self.y, x_p), x_p], axis=0)
 
 
+# The heading-independent structure of each problem, built once (InnerProblem hashes by identity).
+_STRUCTURES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def structure(problem: InnerProblem) -> structured.Structure | None:
+    """The cached :class:`estimator.structured.Structure` of ``problem``, or None if it is not banded."""
+    try:
+        return _STRUCTURES[problem]
+    except KeyError:
+        pass
+    try:
+        st = structured.Structure(problem)
+    except structured.NotBanded:
+        st = None
+    _STRUCTURES[problem] = st
+    return st
+
+
 def solve(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
           disp_b_m: np.ndarray) -> InnerSolution:
-    """θ* minimising Eq. 1 under the heading ψ(t_i), ψ̇(t_i) and the displacements d̂ (Eq. 17)."""
+    """θ* minimising Eq. 1 under the heading ψ(t_i), ψ̇(t_i) and the displacements d̂ (Eq. 17).
+
+    Uses the structured banded solve (:mod:`estimator.structured`); falls back to
+    :func:`solve_generic` when the problem's pattern is not banded or M is not numerically SPD.
+    """
+    st = structure(problem)
+    if st is None:
+        return solve_generic(problem, psi_rad, rate_rad_s, disp_b_m)
+    try:
+        heading = st.factor(psi_rad, rate_rad_s, disp_b_m)
+    except structured.NotBanded:
+        return solve_generic(problem, psi_rad, rate_rad_s, disp_b_m)
+    x = heading.solve(heading.rhs)
+    # one step of iterative refinement on the normal equations, N x = Aᵀ W y, with N x = Aᵀ(A x)
+    # applied matrix-free: it removes the rounding of the factorisation along the weakly observed
+    # frame-origin direction (METHOD.md, "Gauges"), at the cost of one more back-substitution
+    x = x + heading.solve(heading.rhs - st.apply_t(heading, st.apply(heading, x)))
+    if not np.all(np.isfinite(x)):
+        raise EstimatorError("inner least squares gave a non-finite solution; the problem is singular")
+    res = st.apply(heading, x) - heading.stacked_y()
+    rows = heading.row_slices
+    costs = {name: float(np.einsum("i,i->", res[s], res[s])) for name, s in rows.items()}
+    n = problem.n
+    return InnerSolution(control_points_m=x[2 * n:].reshape(-1, 2), sounding_b_m=x[:2 * n].reshape(n, 2),
+                         residual=res, costs=costs, rows=rows, system=_StructuredSystem(heading))
+
+
+def solve_generic(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
+                  disp_b_m: np.ndarray) -> InnerSolution:
+    """The generic sparse path (explicit assembly, splu of the normal matrix): the oracle for
+    :func:`solve` in the tests and the benchmark."""
     a, y, rows, a5 = assemble(problem, psi_rad, rate_rad_s, disp_b_m)
     n = problem.n
     normal = a.T @ a
@@ -243,7 +368,7 @@ def solve(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
         res = np.concatenate([res, _mm(a5, x)])
     costs = {name: float(np.einsum("i,i->", res[s], res[s])) for name, s in rows.items()}
     return InnerSolution(control_points_m=x[2 * n:].reshape(-1, 2), sounding_b_m=x[:2 * n].reshape(n, 2),
-                         residual=res, costs=costs, rows=rows, matrix=a, a5=a5, lu=solver)
+                         residual=res, costs=costs, rows=rows, system=SparseSystem(a, a5, solver))
 
 
 def dense_system(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
@@ -260,11 +385,7 @@ def dense_system(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndar
 def condition_estimate(sol: InnerSolution, max_iterations: int = 5) -> float:
     """1-norm condition estimate κ₁(N) of the inner normal matrix N = AᵀWA (A5 included):
     the exact ‖N‖₁ times Hager's estimate of ‖N⁻¹‖₁ (a few solves with the factors; N symmetric)."""
-    a, a5 = sol.matrix, sol.a5
-    normal = abs(a.T @ a)
-    col = np.asarray(normal.sum(axis=0)).ravel()
-    if a5 is not None:  # A5 entries are all >= 0
-        col = col + np.einsum("ij,i->j", a5, a5.sum(axis=1))
+    col = sol.system.normal_abs_colsum()
     norm_n = float(col.max())
     m = col.size
     x = np.full(m, 1.0 / m)
@@ -295,37 +416,38 @@ def heading_jacobian(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndar
     """
     n = problem.n
     nc_psi = basis_psi.shape[1]
-    b = sol.sounding_b_m
     rows = sol.rows
-    n_rows = sol.residual.size
-    g = np.zeros((n_rows, nc_psi))
+    g = np.zeros((sol.residual.size, nc_psi))
     dat_r = np.zeros((2 * n + 2 * problem.n_ctrl, nc_psi))
-    rot = rotation_blocks(psi_rad)
-    rjb = perp(rotate(psi_rad, b))          # R J b = J R b
-    rb = rotate(psi_rad, b)
+    cs, sn = np.cos(psi_rad), np.sin(psi_rad)
+    b0, b1 = sol.sounding_b_m[:, 0], sol.sounding_b_m[:, 1]
+    rb = np.stack([cs * b0 - sn * b1, sn * b0 + cs * b1], axis=1)      # R b
+    jrb = np.stack([-rb[:, 1], rb[:, 0]], axis=1)                       # R J b = J R b
+    bp = basis_psi[:, None, :]
+    dbp = dbasis_psi[:, None, :]
+    db = dat_r[: 2 * n].reshape(n, 2, nc_psi)
+
+    def rjt(r):   # (R J)ᵀ r, R J = [[−s, −c], [c, −s]]
+        return np.stack([cs * r[:, 1] - sn * r[:, 0], -cs * r[:, 0] - sn * r[:, 1]], axis=1)
+
     if "A1" in rows:
-        sw = np.sqrt(problem.w1)[:, None]
-        # ∂/∂c_j [R(ψ_i) b_i] = B_ψj(t_i) J R b_i
-        blk = (sw * rjb)[:, :, None] * basis_psi[:, None, :]
-        g[rows["A1"]] = blk.reshape(2 * n, nc_psi)
+        sw = np.sqrt(np.broadcast_to(problem.w1, (n,)))[:, None]
+        # ∂/∂c_j [R(ψ_i) b_i] = B_ψj(t_i) J R b_i  (Eq. 12)
+        g[rows["A1"]] = ((sw * jrb)[:, :, None] * bp).reshape(2 * n, nc_psi)
         r1 = sol.residual[rows["A1"]].reshape(n, 2)
         # (∂Ã)ᵀ r at b_i: (sw B_ψj R J)ᵀ r_i = sw B_ψj (R J)ᵀ r_i
-        rjt_r = np.einsum("nji,nj->ni", rot @ np.array([[0.0, -1.0], [1.0, 0.0]]), r1)
-        dat_r[: 2 * n] += ((sw * rjt_r)[:, :, None] * basis_psi[:, None, :]).reshape(2 * n, nc_psi)
+        db += (sw * rjt(r1))[:, :, None] * bp
     if "A2" in rows:
-        sw = np.sqrt(problem.w2)[:, None]
-        # ∂/∂c_j [ψ̇ R J b] = Ḃ_ψj R J b − ψ̇ B_ψj R b
-        blk = ((sw * rjb)[:, :, None] * dbasis_psi[:, None, :]
-               - (sw * rate_rad_s[:, None] * rb)[:, :, None] * basis_psi[:, None, :])
-        g[rows["A2"]] = blk.reshape(2 * n, nc_psi)
+        sw = np.sqrt(np.broadcast_to(problem.w2, (n,)))[:, None]
+        # ∂/∂c_j [ψ̇ R J b] = Ḃ_ψj R J b − ψ̇ B_ψj R b  (Eq. 13)
+        g[rows["A2"]] = ((sw * jrb)[:, :, None] * dbp
+                         - (sw * rate_rad_s[:, None] * rb)[:, :, None] * bp).reshape(2 * n, nc_psi)
         r2 = sol.residual[rows["A2"]].reshape(n, 2)
-        rjt_r = np.einsum("nji,nj->ni", rot @ np.array([[0.0, -1.0], [1.0, 0.0]]), r2)
-        rt_r = np.einsum("nji,nj->ni", rot, r2)
-        dat_r[: 2 * n] += ((sw * rjt_r)[:, :, None] * dbasis_psi[:, None, :]
-                           - (sw * rate_rad_s[:, None] * rt_r)[:, :, None]
-                           * basis_psi[:, None, :]).reshape(2 * n, nc_psi)
+        rt_r = np.stack([cs * r2[:, 0] + sn * r2[:, 1], cs * r2[:, 1] - sn * r2[:, 0]], axis=1)
+        db += (sw * rjt(r2))[:, :, None] * dbp - (sw * rate_rad_s[:, None] * rt_r)[:, :, None] * bp
     if "A3" in rows and ddisp is not None:
-        sw = np.sqrt(problem.w3)[:, None, None]
-        g[rows["A3"]] = -(sw * ddisp).reshape(2 * (n - 1), nc_psi)
-    z = sol.solve_normal(sol.matrix.T @ g[: sol.matrix.shape[0]] + dat_r)
-    return g - np.vstack([sol.matrix @ z] + ([_mm(sol.a5, z)] if sol.a5 is not None else []))
+        sw = np.sqrt(np.broadcast_to(problem.w3, (n - 1,)))[:, None, None]
+        g[rows["A3"]] = -(sw * ddisp).reshape(2 * (n - 1), nc_psi)    # Eq. 14: −∂d̂/∂c
+    # one set of back-substitutions with the factors of θ* (no new factorisation)
+    z = sol.solve_normal(sol.apply_matrix_t(g) + dat_r)
+    return g - sol.apply_matrix(z)

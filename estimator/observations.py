@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.integrate import cumulative_simpson, cumulative_trapezoid
 from scipy.spatial.transform import Slerp
 
@@ -131,13 +132,52 @@ def build_observations(survey: Survey, interval_s: float) -> Observations:
     )
 
 
+def segment_integrator(obs: Observations) -> sp.csr_array | None:
+    """The linear map from an integrand sampled at the m pings to its integrals over the n−1
+    sounding intervals (t_{i−1}, t_i] (Eq. 10), as a sparse (n−1, m) matrix.
+
+    Its weights are those of :func:`scipy.integrate.cumulative_simpson` with unequal intervals
+    (composite Simpson: interval k of ``[t_k, t_{k+1}]`` from the three points k, k+1, k+2 when k is
+    even and not the last, else from k−1, k, k+1), so ``S @ q`` equals the differences of that
+    cumulative integral at the soundings. It depends only on the ping times: build it once and
+    reuse it for every heading. None when there are fewer than 3 pings (trapezoid case).
+    """
+    t = obs.t_ping_s
+    m = t.size
+    if m < 3:
+        return None
+    dx = np.diff(t)
+    k = np.arange(m - 1)
+    fwd = (k % 2 == 0) & (k < m - 2)
+    # h1 rule (forward): points k, k+1, k+2 with x21 = dx_k, x32 = dx_{k+1}
+    # h2 rule (backward): points k+1, k, k−1 with x21 = dx_k, x32 = dx_{k−1}
+    x21 = dx
+    x32 = np.where(fwd, dx[np.minimum(k + 1, m - 2)], dx[np.maximum(k - 1, 0)])
+    x31 = x21 + x32
+    r31, r32 = x21 / x31, x21 / x32
+    c1 = x21 / 6 * (3 - r31)
+    c2 = x21 / 6 * (3 + r31 * r32 + r31)
+    c3 = x21 / 6 * (-r31 * r32)
+    p1 = np.where(fwd, k, k + 1)
+    p2 = np.where(fwd, k + 1, k)
+    p3 = np.where(fwd, k + 2, k - 1)
+    seg = np.searchsorted(obs.sel, k, side="right") - 1          # interval k lies in sounding gap seg
+    rows = np.concatenate([seg, seg, seg])
+    cols = np.concatenate([p1, p2, p3])
+    vals = np.concatenate([c1, c2, c3])
+    return sp.csr_array((vals, (rows, cols)), shape=(obs.n - 1, m))
+
+
 def displacements(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray, eq10: str,
                   basis_ping: np.ndarray | None = None,
-                  dbasis_ping: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+                  dbasis_ping: np.ndarray | None = None,
+                  integrator: sp.csr_array | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """b-frame displacements ``d̂_i`` (n−1, 2) under the heading sampled at the pings (Eq. 10).
 
     With ``basis_ping`` / ``dbasis_ping`` (m, N_ψ: heading basis and its time derivative at the
     pings) also returns ``∂d̂/∂c`` of shape (n−1, 2, N_ψ) for the heading control points ``c``.
+    ``integrator`` is :func:`segment_integrator` of ``obs`` (pass it to avoid rebuilding it per
+    heading); without it the cumulative Simpson integral is taken directly.
     """
     sel = obs.sel
     g = obs.range_ned_ping
@@ -159,17 +199,25 @@ def displacements(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray
     rg = rotate(-psi_ping, g)
     jrg = perp(rg)
     q = rw + rate_ping[:, None] * jrg
-    cum = cumulative_simpson(q, x=obs.t_ping_s, axis=0, initial=0.0)
     lever = rg[sel]
-    d = cum[sel[1:]] - cum[sel[:-1]] + lever[1:] - lever[:-1]
+    if integrator is None and obs.t_ping_s.size >= 3:
+        integrator = segment_integrator(obs)
+
+    def integrate(f: np.ndarray) -> np.ndarray:
+        """∫ f dt over each sounding interval (rows), f sampled at the pings."""
+        if integrator is not None:
+            return integrator @ f
+        cum = cumulative_simpson(f, x=obs.t_ping_s, axis=0, initial=0.0)
+        return cum[sel[1:]] - cum[sel[:-1]]
+
+    d = integrate(q) + lever[1:] - lever[:-1]
     if not want_jac:
         return d, None
     # ∂q/∂c_j = B_j (−J R w + ψ̇ R g) + Ḃ_j J R g
     a = -perp(rw) + rate_ping[:, None] * rg
     dq = a[:, :, None] * basis_ping[:, None, :] + jrg[:, :, None] * dbasis_ping[:, None, :]
     m, _, nc = dq.shape
-    dcum = cumulative_simpson(dq.reshape(m, 2 * nc), x=obs.t_ping_s, axis=0,
-                              initial=0.0).reshape(m, 2, nc)
+    dint = integrate(dq.reshape(m, 2 * nc)).reshape(-1, 2, nc)
     dlever = -jrg[sel][:, :, None] * basis_ping[sel][:, None, :]
-    jac = dcum[sel[1:]] - dcum[sel[:-1]] + dlever[1:] - dlever[:-1]
+    jac = dint + dlever[1:] - dlever[:-1]
     return d, jac

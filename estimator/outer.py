@@ -21,7 +21,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from estimator import inner
-from estimator.observations import Observations, displacements
+from estimator.observations import Observations, displacements, segment_integrator
 from estimator.splines import SplineBasis
 
 
@@ -36,11 +36,15 @@ class HeadingSearch:
     inner_solves: int = 0
     basis_ping: np.ndarray = field(init=False)
     dbasis_ping: np.ndarray = field(init=False)
+    integrator: object = field(init=False)
     _cache: dict = field(init=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         self.basis_ping = self.basis.values(self.obs.t_ping_s).toarray()
         self.dbasis_ping = self.basis.derivative(self.obs.t_ping_s)
+        # Eq. 10's interval integrals are linear in the integrand and depend only on the ping
+        # times: one sparse operator for every heading (no cumulative sum per evaluation)
+        self.integrator = segment_integrator(self.obs)
 
     @property
     def n_free(self) -> int:
@@ -58,7 +62,8 @@ class HeadingSearch:
         rate_ping = self.dbasis_ping @ c
         want_jac = "A3" in self.problem.objectives
         disp, ddisp = displacements(self.obs, psi_ping, rate_ping, self.eq10,     # Eq. 10
-                                    self.basis_ping if want_jac else None, self.dbasis_ping)
+                                    self.basis_ping if want_jac else None, self.dbasis_ping,
+                                    integrator=self.integrator)
         sel = self.obs.sel
         sol = inner.solve(self.problem, psi_ping[sel], rate_ping[sel], disp)     # Eq. 17
         self.inner_solves += 1

@@ -1,0 +1,429 @@
+"""The inner least squares (Eqs. 1, 12–17) solved through its structure, with the pattern built once.
+
+Frames and units as in :mod:`estimator.inner`: θ = [b_1..b_n (b frame, m, interleaved north/east),
+P (position control points, I frame, m)] in the internal column order; rows are whitened (√w, Eq. 1).
+
+What is fixed while the outer loop varies the heading ψ (Section IV-I), and is therefore computed once
+per :class:`~estimator.inner.InnerProblem` (:class:`Structure`):
+
+- the b–b block M of the normal matrix N = AᵀWA, except its diagonal's A2 part. A1 adds w1_i I
+  (R(ψ)ᵀR(ψ) = I, Eq. 12), A3 a tridiagonal chain (Eq. 14), A4 the few loop-closure couplings
+  (Eq. 15); A2 adds w2_i ψ̇_i² I (Eq. 13), the only heading-dependent entries of M;
+- the P–P block D = (BᵀW1B + ḂᵀW2Ḃ) ⊗ I₂ and the P part of the right-hand side (Eqs. 12, 13);
+- A5 (Eq. 16) as the rank-2 term U Uᵀ (Sherman–Morrison–Woodbury), never as fill;
+- a reverse Cuthill–McKee ordering of the soundings. The chain plus the loop-closure chords form a
+  ring, which that ordering turns into a narrow band (half-bandwidth ≈ 4 soundings for one loop);
+  M is then factored by LAPACK's banded Cholesky (``pbtrf``) in O(n) time and memory.
+
+Per heading (:meth:`Structure.factor`) only R(ψ_i), ψ̇_i, the b–P coupling C and the b part of the
+right-hand side are recomputed, all vectorised; the few position control points are eliminated through
+the small dense Schur complement S = D − Cᵀ(M + UUᵀ)⁻¹C (Eq. 17 without a pseudoinverse).
+The whitened matrix A is applied matrix-free (:meth:`Structure.apply`, :meth:`Structure.apply_t`);
+the sparse A is built only on request (:meth:`Structure.sparse_matrix`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.linalg import LinAlgError, cho_factor, cho_solve, cholesky_banded
+from scipy.linalg.lapack import dtbtrs
+from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+from estimator.errors import EstimatorError
+
+_J = np.array([[0.0, -1.0], [1.0, 0.0]])
+# Above this half-bandwidth (in unknowns) the banded factor is not worth it: use the generic splu.
+MAX_BANDWIDTH = 400
+
+
+class NotBanded(Exception):
+    """The problem's pattern does not suit the banded factorisation (fall back to the generic path)."""
+
+
+def _weights(w, size: int) -> np.ndarray:
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(w, dtype=np.float64), (size,)))
+
+
+def _rot(cos: np.ndarray, sin: np.ndarray, x: np.ndarray, transpose: bool = False) -> np.ndarray:
+    """R(ψ_i) x_i (or R(ψ_i)ᵀ x_i) for x of shape (n, 2, k); cos, sin of shape (n,)."""
+    c, s = cos[:, None], sin[:, None]
+    x0, x1 = x[:, 0], x[:, 1]
+    if transpose:
+        return np.stack([c * x0 + s * x1, c * x1 - s * x0], axis=1)
+    return np.stack([c * x0 - s * x1, s * x0 + c * x1], axis=1)
+
+
+def _rotj(cos: np.ndarray, sin: np.ndarray, x: np.ndarray, transpose: bool = False) -> np.ndarray:
+    """R(ψ_i) J x_i (or (R J)ᵀ x_i), R J = [[−s, −c], [c, −s]], for x of shape (n, 2, k)."""
+    c, s = cos[:, None], sin[:, None]
+    x0, x1 = x[:, 0], x[:, 1]
+    if transpose:
+        return np.stack([c * x1 - s * x0, -c * x0 - s * x1], axis=1)
+    return np.stack([-s * x0 - c * x1, c * x0 - s * x1], axis=1)
+
+
+def _basis_mul(basis: sp.csr_array, xp: np.ndarray) -> np.ndarray:
+    """B P for P of shape (N_x, 2, k) → (n, 2, k); B sparse (degree + 1 nonzeros per row)."""
+    nc, _, k = xp.shape
+    return (basis @ np.ascontiguousarray(xp).reshape(nc, 2 * k)).reshape(-1, 2, k)
+
+
+def _basis_mul_t(basis_t: sp.csr_array, r: np.ndarray) -> np.ndarray:
+    """Bᵀ r for r of shape (n, 2, k) → (N_x, 2, k); ``basis_t`` is Bᵀ as CSR."""
+    n, _, k = r.shape
+    return (basis_t @ np.ascontiguousarray(r).reshape(n, 2 * k)).reshape(-1, 2, k)
+
+
+def _tmm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """aᵀ b for tall a (N, p) and b (N, k), single-threaded (einsum). The products here are small
+    and memory-bound; threaded BLAS on this shared 2-core machine makes them several times slower."""
+    return np.einsum("ji,jk->ik", a, b)
+
+
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a b for tall a (N, p) and small b (p, k), single-threaded (einsum), see :func:`_tmm`."""
+    return np.einsum("ij,jk->ik", a, b)
+
+
+class Structure:
+    """Everything about the inner problem that does not depend on the heading (built once)."""
+
+    def __init__(self, problem) -> None:
+        n, nc = problem.n, problem.n_ctrl
+        self.n, self.nc = n, nc
+        obj = problem.objectives
+        self.has_a2 = "A2" in obj
+        self.has_a3 = "A3" in obj
+        self.has_a4 = "A4" in obj and problem.pair_k.size > 0
+        self.has_a5 = "A5" in obj
+        self.basis = problem.basis.toarray()                     # B(t_i), (n, N_x), Eq. 2
+        self.dbasis = problem.dbasis.toarray()                   # Ḃ(t_i), Eq. 4
+        self.basis_sp, self.dbasis_sp = sp.csr_array(problem.basis), sp.csr_array(problem.dbasis)
+        self.basis_t, self.dbasis_t = sp.csr_array(self.basis_sp.T), sp.csr_array(self.dbasis_sp.T)
+        self.w1 = _weights(problem.w1, n)
+        self.sw1 = np.sqrt(self.w1)
+        self.pos = np.asarray(problem.pos_ned_m, dtype=np.float64)     # x̂ (Eq. 6)
+        self.vel = np.asarray(problem.vel_ned_m_s, dtype=np.float64)   # ẋ̂ (Eq. 8)
+        nb = 2 * n
+        diag = np.repeat(self.w1, 2)                             # A1: w1 RᵀR = w1 I (Eq. 12)
+        gram = self.basis.T @ (self.w1[:, None] * self.basis)
+        rhs_p = self.basis.T @ (self.w1[:, None] * self.pos)    # Bᵀ W1 x̂ (heading-free)
+        if self.has_a2:
+            self.w2 = _weights(problem.w2, n)
+            self.sw2 = np.sqrt(self.w2)
+            gram = gram + self.dbasis.T @ (self.w2[:, None] * self.dbasis)
+            rhs_p = rhs_p + self.dbasis.T @ (self.w2[:, None] * self.vel)
+        pieces = [sp.diags_array(diag, shape=(nb, nb)).tocoo()]
+        if self.has_a3:                                          # Eq. 14: chain b_i − b_{i−1}
+            self.w3 = _weights(problem.w3, n - 1)
+            self.sw3 = np.sqrt(self.w3)
+            w = np.repeat(self.w3, 2)
+            d3 = np.zeros(nb)
+            d3[:-2] += w
+            d3[2:] += w
+            pieces.append(sp.diags_array([d3, -w, -w], offsets=[0, 2, -2], shape=(nb, nb)).tocoo())
+        if self.has_a4:                                          # Eq. 15, interpolated form
+            p = problem.pair_k.size
+            alpha = np.asarray(problem.pair_alpha, dtype=np.float64)
+            vals = np.concatenate([np.ones(p), -(1 - alpha), -alpha])
+            cols = np.concatenate([problem.pair_k, problem.pair_j, problem.pair_j + 1])
+            self.c4 = sp.csr_array((vals, (np.tile(np.arange(p), 3), cols)), shape=(p, n))
+            self.c4t = sp.csr_array(self.c4.T)
+            if problem.pair_whiten is None:
+                lw = np.broadcast_to(np.sqrt(problem.w4) * np.eye(2), (p, 2, 2))
+            else:
+                lw = np.asarray(problem.pair_whiten, dtype=np.float64)
+            self.l4 = np.ascontiguousarray(lw)                   # (p, 2, 2) √W of each pair
+            g4 = np.einsum("pki,pkj->pij", lw, lw)               # LᵀL
+            # C4ᵀ (LᵀL) C4 as 2×2 blocks: block (u, v) of pair p is c_u c_v LᵀL
+            idx = np.stack([problem.pair_k, problem.pair_j, problem.pair_j + 1], 1)      # (p, 3)
+            coef = np.stack([np.ones(p), -(1 - alpha), -alpha], 1)
+            blk = coef[:, :, None, None, None] * coef[:, None, :, None, None] * g4[:, None, None]
+            r = 2 * idx[:, :, None, None, None] + np.arange(2)[None, None, None, :, None]
+            c = 2 * idx[:, None, :, None, None] + np.arange(2)[None, None, None, None, :]
+            r, c = np.broadcast_arrays(r, c, blk)[:2]
+            pieces.append(sp.coo_array((blk.ravel(), (r.ravel(), c.ravel())), shape=(nb, nb)))
+        if self.has_a5:
+            self.sw5 = float(np.sqrt(problem.w5))
+        m_const = sp.csr_array(sum(pieces[1:], pieces[0]))       # b–b block of A1, A3, A4 (constant)
+        m_const.sum_duplicates()
+        self.m_const = m_const
+        self.d = np.kron(gram, np.eye(2))                         # D, internal (c, e) order
+        self.rhs_p = rhs_p.ravel()
+        self._order(problem)
+
+    def _order(self, problem) -> None:
+        """Reverse Cuthill–McKee ordering of the soundings and the banded template of M."""
+        n = self.n
+        rows = [np.arange(n)]
+        cols = [np.arange(n)]
+        if self.has_a3:
+            rows.append(np.arange(n - 1))
+            cols.append(np.arange(1, n))
+        if self.has_a4:
+            for a, b in ((problem.pair_k, problem.pair_j), (problem.pair_k, problem.pair_j + 1),
+                         (problem.pair_j, problem.pair_j + 1)):
+                rows.append(a)
+                cols.append(b)
+        r, c = np.concatenate(rows), np.concatenate(cols)
+        graph = sp.csr_matrix((np.ones(r.size), (r, c)), shape=(n, n))
+        graph = graph + graph.T
+        order = reverse_cuthill_mckee(graph, symmetric_mode=True).astype(np.int64)
+        inv = np.empty(n, dtype=np.int64)
+        inv[order] = np.arange(n)
+        band = int(np.abs(inv[r] - inv[c]).max()) if r.size else 0
+        natural = int(np.abs(r - c).max()) if r.size else 0
+        if natural <= band:                                       # e.g. the pure chain
+            order, inv, band = np.arange(n), np.arange(n), natural
+        perm = (2 * order[:, None] + np.arange(2)).ravel()        # interleaved north/east kept
+        iperm = (2 * inv[:, None] + np.arange(2)).ravel()
+        mp = self.m_const.tocoo()
+        pr, pc = iperm[mp.row], iperm[mp.col]
+        low = pr >= pc
+        u = int((pr[low] - pc[low]).max())
+        if u > MAX_BANDWIDTH:
+            raise NotBanded(f"half-bandwidth {u} > {MAX_BANDWIDTH}")
+        self.perm, self.iperm, self.bandwidth = perm, iperm, u
+        ab = np.zeros((u + 1, 2 * n))                            # LAPACK lower band storage
+        np.add.at(ab, (pr[low] - pc[low], pc[low]), mp.data[low])
+        self.ab_const = ab
+
+    # -- the whitened operator A (Eqs. 12–16), matrix-free ------------------------------------------
+
+    def rows(self) -> dict[str, slice]:
+        n = self.n
+        out, start = {}, 0
+        for name, size, present in (("A1", 2 * n, True), ("A2", 2 * n, self.has_a2),
+                                    ("A3", 2 * (n - 1), self.has_a3),
+                                    ("A4", 2 * getattr(self, "l4", np.zeros(0)).shape[0], self.has_a4),
+                                    ("A5", 2, self.has_a5)):
+            if present:
+                out[name] = slice(start, start + size)
+                start += size
+        return out
+
+    def apply(self, state: Heading, x: np.ndarray) -> np.ndarray:
+        """Whitened A x, all rows (A1..A5), for x of shape (unknowns,) or (unknowns, k)."""
+        vec = x.ndim == 1
+        x = x.reshape(x.shape[0], -1)
+        n, k = self.n, x.shape[1]
+        xb = x[: 2 * n].reshape(n, 2, k)
+        xp = x[2 * n:].reshape(self.nc, 2, k)
+        cs, sn = state.cos, state.sin
+        out = [(self.sw1[:, None, None] * (_basis_mul(self.basis_sp, xp) + _rot(cs, sn, xb))).reshape(-1, k)]
+        if self.has_a2:   # Eq. 13: Ḃ P + ψ̇ R J b
+            out.append((self.sw2[:, None, None] * (_basis_mul(self.dbasis_sp, xp) + state.rate[:, None, None]
+                                                   * _rotj(cs, sn, xb))).reshape(-1, k))
+        if self.has_a3:   # Eq. 14
+            out.append((self.sw3[:, None, None] * (xb[1:] - xb[:-1])).reshape(-1, k))
+        if self.has_a4:   # Eq. 15
+            e = (self.c4 @ xb.reshape(n, 2 * k)).reshape(-1, 2, k)
+            out.append(np.einsum("pea,pak->pek", self.l4, e).reshape(-1, k))
+        if self.has_a5:   # Eq. 16
+            out.append(self.sw5 * xb.sum(axis=0))
+        res = np.concatenate(out, axis=0)
+        return res[:, 0] if vec else res
+
+    def apply_t(self, state: Heading, r: np.ndarray) -> np.ndarray:
+        """Whitened Aᵀ r for r of shape (rows,) or (rows, k) (all rows, A5 included)."""
+        vec = r.ndim == 1
+        r = r.reshape(r.shape[0], -1)
+        n, k = self.n, r.shape[1]
+        rows = state.row_slices
+        cs, sn = state.cos, state.sin
+        r1 = self.sw1[:, None, None] * r[rows["A1"]].reshape(n, 2, k)
+        ob = _rot(cs, sn, r1, transpose=True)
+        op = _basis_mul_t(self.basis_t, r1)
+        if self.has_a2:
+            r2 = self.sw2[:, None, None] * r[rows["A2"]].reshape(n, 2, k)
+            ob += state.rate[:, None, None] * _rotj(cs, sn, r2, transpose=True)
+            op += _basis_mul_t(self.dbasis_t, r2)
+        if self.has_a3:
+            r3 = self.sw3[:, None, None] * r[rows["A3"]].reshape(n - 1, 2, k)
+            ob[1:] += r3
+            ob[:-1] -= r3
+        if self.has_a4:
+            r4 = np.einsum("pea,pek->pak", self.l4, r[rows["A4"]].reshape(-1, 2, k))
+            ob += (self.c4t @ r4.reshape(-1, 2 * k)).reshape(n, 2, k)
+        if self.has_a5:
+            ob += self.sw5 * r[rows["A5"]][None]
+        res = np.concatenate([ob.reshape(-1, k), op.reshape(-1, k)], axis=0)
+        return res[:, 0] if vec else res
+
+    # -- one heading ------------------------------------------------------------------------------
+
+    def factor(self, psi_rad: np.ndarray, rate_rad_s: np.ndarray, disp_b_m: np.ndarray) -> Heading:
+        """The heading-dependent values of N and Aᵀ W y, and the factorisation of N (one per heading)."""
+        return Heading(self, psi_rad, rate_rad_s, disp_b_m)
+
+    def sparse_matrix(self, state: Heading) -> tuple[sp.csr_array, np.ndarray | None]:
+        """The whitened sparse A1..A4 and the dense A5 rows (internal order), as ``inner.assemble``."""
+        n, nc = self.n, self.nc
+        blocks = []
+        rot_bd = sp.bsr_array((self.sw1[:, None, None] * state.rot, np.arange(n), np.arange(n + 1)),
+                              shape=(2 * n, 2 * n))
+        blocks.append(sp.hstack([rot_bd, sp.kron(sp.csr_array(self.sw1[:, None] * self.basis),
+                                                 sp.identity(2))], format="csr"))
+        if self.has_a2:
+            rj = (self.sw2 * state.rate)[:, None, None] * state.rj
+            bd = sp.bsr_array((rj, np.arange(n), np.arange(n + 1)), shape=(2 * n, 2 * n))
+            blocks.append(sp.hstack([bd, sp.kron(sp.csr_array(self.sw2[:, None] * self.dbasis),
+                                                 sp.identity(2))], format="csr"))
+        if self.has_a3:
+            diff = sp.diags_array([-self.sw3, self.sw3], offsets=[0, 1], shape=(n - 1, n))
+            blocks.append(sp.hstack([sp.kron(diff, sp.identity(2)),
+                                     sp.csr_array((2 * (n - 1), 2 * nc))], format="csr"))
+        if self.has_a4:
+            p = self.l4.shape[0]
+            lbd = sp.bsr_array((self.l4, np.arange(p), np.arange(p + 1)), shape=(2 * p, 2 * p))
+            blocks.append(sp.hstack([lbd @ sp.kron(self.c4, sp.identity(2)),
+                                     sp.csr_array((2 * p, 2 * nc))], format="csr"))
+        a5 = None
+        if self.has_a5:
+            a5 = np.zeros((2, 2 * (n + nc)))
+            a5[0, 0:2 * n:2] = a5[1, 1:2 * n:2] = self.sw5
+        return sp.vstack(blocks, format="csr"), a5
+
+
+class Heading:
+    """N = AᵀWA under one heading, factored: banded Cholesky of M (RCM order), Woodbury for A5,
+    dense Cholesky of the Schur complement of P (Eq. 17). Also holds Aᵀ W y and R(ψ_i), ψ̇_i."""
+
+    def __init__(self, st: Structure, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
+                 disp_b_m: np.ndarray) -> None:
+        self.st = st
+        n, nc = st.n, st.nc
+        self.row_slices = st.rows()
+        psi_rad = np.asarray(psi_rad, dtype=np.float64)
+        self.cos, self.sin = np.cos(psi_rad), np.sin(psi_rad)
+        self.rate = np.asarray(rate_rad_s, dtype=np.float64)
+        self.disp = np.asarray(disp_b_m, dtype=np.float64) if st.has_a3 else None
+        cs, sn = self.cos, self.sin
+        # b–P coupling C[i, a, c, e] = w1 B_ic R_ea + w2 ψ̇ Ḃ_ic (RJ)_ea (Eqs. 12, 13), stored as
+        # Rᵀ-blocks [a, e] times the basis row; R = [[c, −s], [s, c]], RJ = [[−s, −c], [c, −s]]
+        rt = np.empty((n, 2, 2))                                  # Rᵀ[a, e] = R[e, a]
+        rt[:, 0, 0], rt[:, 0, 1], rt[:, 1, 0], rt[:, 1, 1] = cs, sn, -sn, cs
+        c = (st.w1[:, None] * st.basis)[:, None, :, None] * rt[:, :, None, :]
+        rhs_b = (st.w1[:, None] * _rot(cs, sn, st.pos[:, :, None], transpose=True)[:, :, 0])  # Rᵀ W1 x̂
+        ab = st.ab_const.copy()
+        if st.has_a2:
+            w2r = st.w2 * self.rate
+            rjt = np.empty((n, 2, 2))                             # (RJ)ᵀ[a, e] = (RJ)[e, a]
+            rjt[:, 0, 0], rjt[:, 0, 1], rjt[:, 1, 0], rjt[:, 1, 1] = -sn, cs, -cs, -sn
+            c += (w2r[:, None] * st.dbasis)[:, None, :, None] * rjt[:, :, None, :]
+            rhs_b += w2r[:, None] * _rotj(cs, sn, st.vel[:, :, None], transpose=True)[:, :, 0]
+            ab[0] += np.repeat(st.w2 * self.rate**2, 2)[st.perm]                # w2 ψ̇² I (Eq. 13)
+        if st.has_a3:                                                           # D3ᵀ W3 d̂ (Eq. 14)
+            wd = st.w3[:, None] * self.disp
+            rhs_b[1:] += wd
+            rhs_b[:-1] -= wd
+        self.c = c.reshape(2 * n, 2 * nc)
+        self.rhs = np.concatenate([rhs_b.ravel(), st.rhs_p])
+        self.m_diag_extra = ab[0] - st.ab_const[0]
+        try:
+            self.chol = cholesky_banded(ab, lower=True, check_finite=False)
+        except LinAlgError as exc:
+            raise NotBanded(f"banded Cholesky failed ({exc})") from exc
+        # A5 as U Uᵀ (Eq. 16), U = √w5 [e_north, e_east] summed over the soundings. With M = L Lᵀ
+        # and V = L⁻¹U, (M + UUᵀ)⁻¹ = L⁻ᵀ Q L⁻¹ with Q = I − V K Vᵀ, K = (I + VᵀV)⁻¹ (Woodbury).
+        # With W = L⁻¹C the Schur complement of P is S = D − Wᵀ Q W: only forward substitutions.
+        cols = self.c
+        if st.has_a5:
+            u = np.zeros((2 * n, 2))
+            u[0::2, 0] = u[1::2, 1] = st.sw5
+            cols = np.concatenate([u, self.c], axis=1)
+        fw = self._fwd(cols)                                     # L⁻¹ [U, C], permuted order
+        self.v = None
+        if st.has_a5:
+            self.v = np.ascontiguousarray(fw[:, :2])
+            self.k = np.ascontiguousarray(np.linalg.inv(np.eye(2) + _tmm(self.v, self.v)))
+            fw = fw[:, 2:]
+        self.w = np.ascontiguousarray(fw)                        # L⁻¹ C
+        self.qw = self._q(self.w)                                # Q L⁻¹ C
+        try:
+            self.schur = cho_factor(st.d - _tmm(self.w, self.qw))
+        except LinAlgError as exc:
+            raise EstimatorError("inner least squares is singular: the position spline control points "
+                                 "are not determined (too few soundings per knot span?)") from exc
+
+    def _fwd(self, v: np.ndarray) -> np.ndarray:
+        """L⁻¹ v[perm] (v in the original order, result in the RCM order)."""
+        x, info = dtbtrs(self.chol, np.asfortranarray(v[self.st.perm]), uplo="L", trans="N",
+                         overwrite_b=1)
+        if info != 0:
+            raise EstimatorError(f"inner least squares: banded triangular solve failed (info {info})")
+        return np.ascontiguousarray(x)
+
+    def _bwd(self, v: np.ndarray) -> np.ndarray:
+        """L⁻ᵀ v (v in the RCM order, result in the original order)."""
+        x, info = dtbtrs(self.chol, np.asfortranarray(v), uplo="L", trans="T", overwrite_b=1)
+        if info != 0:
+            raise EstimatorError(f"inner least squares: banded triangular solve failed (info {info})")
+        out = np.empty_like(v)
+        out[self.st.perm] = x
+        return out
+
+    def _q(self, t: np.ndarray) -> np.ndarray:
+        """Q t = t − V K Vᵀ t (the A5 Woodbury term in the whitened space)."""
+        if self.v is None:
+            return t
+        return t - _mm(self.v, self.k @ _tmm(self.v, t))
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """N⁻¹ rhs (A5 included); rhs (unknowns,) or (unknowns, k), internal order.
+
+        x_P = S⁻¹ (r_P − Wᵀ Q L⁻¹ r_b), x_b = L⁻ᵀ Q (L⁻¹ r_b − W x_P): one forward and one backward
+        banded substitution per column with the factor of this heading (no new factorisation).
+        """
+        rhs = np.asarray(rhs, dtype=np.float64)
+        vec = rhs.ndim == 1
+        rhs = rhs.reshape(rhs.shape[0], -1)
+        nb = 2 * self.st.n
+        t = self._fwd(rhs[:nb])
+        # (C order: numpy's matmul with a small Fortran-ordered right operand is ~100× slower)
+        x_p = np.ascontiguousarray(cho_solve(self.schur, rhs[nb:] - _tmm(self.qw, t)))
+        x_b = self._bwd(self._q(t - _mm(self.w, x_p)))
+        out = np.concatenate([x_b, x_p], axis=0)
+        return out[:, 0] if vec else out
+
+    @property
+    def rot(self) -> np.ndarray:
+        """R(ψ_i), (n, 2, 2)."""
+        r = np.empty((self.cos.size, 2, 2))
+        r[:, 0, 0], r[:, 0, 1], r[:, 1, 0], r[:, 1, 1] = self.cos, -self.sin, self.sin, self.cos
+        return r
+
+    @property
+    def rj(self) -> np.ndarray:
+        """R(ψ_i) J, (n, 2, 2)."""
+        return self.rot @ _J
+
+    def stacked_y(self) -> np.ndarray:
+        """The whitened right-hand side √w y of all rows (A1..A5)."""
+        st = self.st
+        out = [(st.sw1[:, None] * st.pos).ravel()]
+        if st.has_a2:
+            out.append((st.sw2[:, None] * st.vel).ravel())
+        if st.has_a3:
+            out.append((st.sw3[:, None] * self.disp).ravel())
+        if st.has_a4:
+            out.append(np.zeros(2 * st.l4.shape[0]))
+        if st.has_a5:
+            out.append(np.zeros(2))
+        return np.concatenate(out)
+
+    def normal_abs_colsum(self) -> np.ndarray:
+        """Column sums of |AᵀWA| over A1..A4 plus those of A5ᵀA5 (as ``inner.condition_estimate``)."""
+        st = self.st
+        m = abs(st.m_const).tocsc()
+        col_b = np.asarray(m.sum(axis=0)).ravel()
+        base = st.m_const.diagonal()
+        col_b += np.abs(base + self.m_diag_extra[st.iperm]) - np.abs(base)
+        ac = np.abs(self.c)
+        col_b += ac.sum(axis=1)
+        col_p = ac.sum(axis=0) + np.abs(st.d).sum(axis=0)
+        col = np.concatenate([col_b, col_p])
+        if st.has_a5:
+            col[: 2 * st.n] += st.sw5**2 * st.n
+        return col

@@ -1,0 +1,136 @@
+"""The structured inner solve (banded Cholesky in RCM order, Woodbury A5, Schur P) against the
+generic sparse path and the dense least-squares oracle (Eqs. 1, 12–17), and the Eq. 10 integrator."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import cumulative_simpson
+from synthetic import make_survey
+
+from estimator import inner, method_preset, structured
+from estimator.fit import fit, prepare
+from estimator.observations import displacements, segment_integrator
+
+# A paper-like survey (one loop plus 6 % overlap, every ping a sounding), small enough for dense checks.
+SYN = make_survey(a_m=600.0, b_m=350.0, standoff_m=30.0, loop_period_s=2150.0, overlap_fraction=0.06,
+                  dvl_rate_hz=500 / 2279.0, nav_error_m=5.0, dvl_vel_noise_m_s=0.005, seed=1)
+CONFIG = method_preset("paper").replace(sounding_interval_s=0.5 * 2279.0 / 500, pair_source="track")
+OBS, _, PSI_BASIS, _, _, PROBLEM, SEARCH, _ = prepare(SYN.survey, CONFIG)
+
+
+def _heading(c_free):
+    c = SEARCH.full(c_free)
+    psi_ping, rate_ping = SEARCH.basis_ping @ c, SEARCH.dbasis_ping @ c
+    d, _ = displacements(OBS, psi_ping, rate_ping, "corrected")
+    return psi_ping[OBS.sel], rate_ping[OBS.sel], d
+
+
+C0 = 2e-4 * (PSI_BASIS.greville_s()[1:] - OBS.t_s[0])
+free_coefs = st.lists(st.floats(-0.3, 0.3), min_size=SEARCH.n_free, max_size=SEARCH.n_free)
+
+
+def test_the_problem_is_banded_and_uses_the_structured_path():
+    sol = inner.solve(PROBLEM, *_heading(C0))
+    assert isinstance(sol.system, inner._StructuredSystem)
+    assert inner.structure(PROBLEM).bandwidth <= 20        # ring of soundings → narrow band
+    assert PROBLEM.pair_k.size > 0 and "A4" in sol.rows and "A5" in sol.rows
+
+
+@settings(max_examples=10, deadline=None)
+@given(c=free_coefs, mu=st.booleans())
+def test_structured_equals_generic_to_1e_8_m_and_cost_to_1e_9(c, mu):
+    problem = PROBLEM if mu else dataclasses.replace(PROBLEM, pair_whiten=None)   # both A4 forms
+    args = _heading(C0 + np.asarray(c))
+    a = inner.solve(problem, *args)
+    b = inner.solve_generic(problem, *args)
+    assert np.abs(a.internal_theta - b.internal_theta).max() <= 1e-8          # metres
+    assert abs(a.total_cost - b.total_cost) <= 1e-9 * b.total_cost
+    for name in b.rows:
+        assert a.rows[name] == b.rows[name]
+        np.testing.assert_allclose(a.costs[name], b.costs[name], rtol=1e-9, atol=1e-12 * b.total_cost)
+    np.testing.assert_allclose(a.residual, b.residual, atol=1e-9 * np.abs(b.residual).max())
+
+
+def test_structured_equals_dense_lstsq():
+    args = _heading(C0)
+    sol = inner.solve(PROBLEM, *args)
+    dense, y = inner.dense_system(PROBLEM, *args)
+    ref = np.linalg.lstsq(dense, y, rcond=None)[0]
+    np.testing.assert_allclose(sol.internal_theta, ref, rtol=1e-8, atol=1e-8 * np.abs(ref).max())
+    np.testing.assert_allclose(sol.residual, dense @ ref - y, atol=1e-8 * np.abs(y).max())
+
+
+def test_operator_and_normal_solve_match_the_explicit_matrices():
+    args = _heading(C0)
+    sol = inner.solve(PROBLEM, *args)
+    dense, _ = inner.dense_system(PROBLEM, *args)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(dense.shape[1], 3))
+    r = rng.normal(size=(dense.shape[0], 3))
+    np.testing.assert_allclose(sol.apply_matrix(x), dense @ x, atol=1e-10 * np.abs(dense).max())
+    np.testing.assert_allclose(sol.apply_matrix_t(r), dense.T @ r, atol=1e-10 * np.abs(dense).max() * 10)
+    normal = dense.T @ dense
+    z = sol.solve_normal(normal @ x)
+    np.testing.assert_allclose(z, x, atol=1e-7 * np.abs(x).max())
+    # the lazily built sparse matrix is the generic one
+    gen = inner.solve_generic(PROBLEM, *args)
+    assert abs(sol.matrix - gen.matrix).max() <= 1e-12 * abs(gen.matrix).max()
+    np.testing.assert_allclose(sol.a5, gen.a5)
+    np.testing.assert_allclose(sol.system.normal_abs_colsum(), gen.system.normal_abs_colsum(), rtol=1e-10)
+
+
+def test_heading_jacobian_same_on_both_paths():
+    psi, rate, d = _heading(C0)
+    c = SEARCH.full(C0)
+    bp, dbp = SEARCH.basis_ping, SEARCH.dbasis_ping
+    _, ddisp = displacements(OBS, bp @ c, dbp @ c, "corrected", bp, dbp)
+    sel = OBS.sel
+    jacs = [inner.heading_jacobian(PROBLEM, solver(PROBLEM, psi, rate, d), psi, rate, bp[sel], dbp[sel],
+                                   ddisp) for solver in (inner.solve, inner.solve_generic)]
+    np.testing.assert_allclose(jacs[0], jacs[1], rtol=1e-7, atol=1e-9 * np.abs(jacs[1]).max())
+
+
+def test_falls_back_to_the_generic_path_when_not_banded(monkeypatch):
+    problem = dataclasses.replace(PROBLEM)                   # a fresh problem: no cached structure
+    monkeypatch.setattr(structured, "MAX_BANDWIDTH", 0)
+    args = _heading(C0)
+    sol = inner.solve(problem, *args)
+    assert isinstance(sol.system, inner.SparseSystem)
+    np.testing.assert_allclose(sol.total_cost, inner.solve(PROBLEM, *args).total_cost, rtol=1e-9)
+
+
+def test_one_factorisation_per_outer_evaluation():
+    est = fit(SYN.survey, CONFIG)
+    # every inner solve is one factorisation; the Jacobian reuses it (Golub–Pereyra)
+    assert est.diagnostics["inner_solves"] <= 4 * (est.diagnostics["outer_iterations"] + 2) + 4
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), m=st.integers(3, 40), stride=st.integers(1, 5))
+def test_segment_integrator_equals_cumulative_simpson(seed, m, stride):
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.1, 1.0, m))
+    sel = np.unique(np.r_[np.arange(0, m, stride), m - 1])
+    if sel.size < 2:
+        return
+    obs = dataclasses.replace(OBS, t_ping_s=t, sel=sel, t_s=t[sel])
+    f = rng.normal(size=(m, 3))
+    cum = cumulative_simpson(f, x=t, axis=0, initial=0.0)
+    ref = cum[sel[1:]] - cum[sel[:-1]]
+    np.testing.assert_allclose(segment_integrator(obs) @ f, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("eq10", ["corrected", "literal"])
+def test_displacements_with_the_integrator_equal_the_cumulative_path(eq10, monkeypatch):
+    c = SEARCH.full(C0)
+    bp, dbp = SEARCH.basis_ping, SEARCH.dbasis_ping
+    fast = displacements(OBS, bp @ c, dbp @ c, eq10, bp, dbp, integrator=SEARCH.integrator)
+    import estimator.observations as obs_mod
+
+    monkeypatch.setattr(obs_mod, "segment_integrator", lambda obs: None)
+    slow = displacements(OBS, bp @ c, dbp @ c, eq10, bp, dbp)
+    np.testing.assert_allclose(fast[0], slow[0], atol=1e-10)
+    np.testing.assert_allclose(fast[1], slow[1], atol=1e-10)
