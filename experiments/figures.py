@@ -1310,8 +1310,9 @@ def write_readme(
         f"Ours: median [interquartile range] over {seed_text}, one simulated survey per seed, from "
         "`experiments.run.run_one` (simulate, fit, evaluate). Map RMS is the RMS distance between the "
         "estimated and true iceberg-frame DVL soundings after the best 2-D rigid alignment; the loop-closure "
-        "gap is the largest distance between the two estimates of a twice-seen point (Eq. 15, "
-        "interpolated form). `paper` is the paper's scenario with the heading rate read as 2.4–4.8 deg/h; "
+        "gap is the largest distance between the map's two passes over the twice-seen ice (each late "
+        "sounding to the early pass's estimated track, Eq. 15; `Estimate.loop_gaps_m`). `paper` is the "
+        "paper's scenario with the heading rate read as 2.4–4.8 deg/h; "
         '`paper-fast` is the same at 24–48 deg/h. "matched" is the extended method with weights derived '
         "from the stated sensor noise instead of the paper's μ.\n",
         table_markdown(rows, presets, seeds) + "\n",
