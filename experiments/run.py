@@ -17,7 +17,6 @@ import json
 import math
 import sys
 import time
-import tomllib
 from collections.abc import Mapping
 from typing import Any
 
@@ -139,20 +138,6 @@ def json_safe(row: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _parse_assignments(items: list[str], what: str) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for item in items:
-        if "=" not in item:
-            raise ValueError(f"{what} {item!r}: expected KEY=VALUE")
-        key, text = item.split("=", 1)
-        try:
-            value = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text
-        out[key.strip()] = value
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m experiments.run",
@@ -176,13 +161,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true",
                         help="print the row as one JSON object (default: a readable summary)")
     args = parser.parse_args(argv)
+    from icesim.scenario import parse_assignments
+
     try:
         spec = {
             "scenario": args.scenario,
             "seed": args.seed,
             "method": args.method,
-            "scenario_overrides": _parse_assignments(args.scenario_set, "--set"),
-            "method_overrides": _parse_assignments(args.fit_set, "--fit"),
+            "scenario_overrides": parse_assignments(args.scenario_set, "--set"),
+            "method_overrides": parse_assignments(args.fit_set, "--fit"),
             "maps": args.maps,
         }
         validate_spec(spec)

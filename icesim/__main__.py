@@ -51,32 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _parse_overrides(items: list[str]) -> dict:
-    import tomllib
-
-    from icesim.scenario import ScenarioError
-
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ScenarioError(f"--set {item!r}: expected KEY=VALUE, e.g. dvl.rate_hz=10")
-        try:
-            out[key] = tomllib.loads(f"v = {value.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            # bare words (e.g. --set dvl.noise_model=physical) are taken as strings
-            out[key] = value.strip()
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
 
     from pathlib import Path
 
     from estimator.errors import SurveyError
-    from icesim.scenario import ScenarioError, list_presets, load
+    from icesim.scenario import ScenarioError, list_presets, load, parse_assignments
 
     try:
         if args.list_scenarios:
@@ -85,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         scenario = load(args.scenario)
         if args.overrides:
-            scenario = scenario.with_overrides(_parse_overrides(args.overrides))
+            scenario = scenario.with_overrides(parse_assignments(args.overrides))
         if args.write_scenario:
             Path(args.write_scenario).write_text(scenario.to_toml(), encoding="utf-8")
             print(f"wrote {args.write_scenario}")

@@ -404,6 +404,22 @@ def from_toml(text: str, base: str | Scenario | None = None) -> Scenario:
     return from_dict(data, base=base)
 
 
+def parse_assignments(items: list[str], flag: str = "--set") -> dict[str, Any]:
+    """Command-line ``KEY=VALUE`` items → a dict; values are parsed as TOML (``10``, ``[24, 48]``,
+    ``true``), bare words (``physical``) are kept as strings. Raises ScenarioError naming the item."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ScenarioError(f"{flag} {item!r}: expected KEY=VALUE, e.g. dvl.rate_hz=10")
+        try:
+            out[key] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = value.strip()
+    return out
+
+
 def load(spec: str | Path | Scenario) -> Scenario:
     """A preset name, a path to a TOML file, or a Scenario (returned as is)."""
     if isinstance(spec, Scenario):
