@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-STAGES = ("shape", "mission", "nav", "dvl", "multibeam")
+STAGES = ("shape", "mission", "nav", "dvl", "multibeam", "faults")
 
 
 def main(argv: list[str] | None = None) -> int:

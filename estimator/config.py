@@ -12,8 +12,13 @@ Every method we compare is a :class:`FitConfig`; sweeps set its fields by name
   from the survey's stated noise, the INS's re-estimated from the fit's residuals by two
   variance-component passes (see :mod:`estimator.weights` and ``estimator.fit``).
 
-All presets select a sounding every 2 s (the paper does not state its selection; n ≈ 1250 for its
-38-min loop).
+- ``full``: every DVL ping is a sounding (``sounding_interval_s = 0``; n ≈ 12 000 at 5 Hz), weights
+  from the sensors' σ's with the noise of each derived row scaled to its interval, and the σ of rows
+  that share one noise draw inflated so that they carry that draw's information once
+  (``correlated_noise``, see :mod:`estimator.weights`).
+
+The other presets select a sounding every 2 s (the paper does not state its selection; n ≈ 1250 for
+its 38-min loop).
 """
 
 from __future__ import annotations
@@ -31,7 +36,8 @@ _CHOICES = {
     "outer": ("varpro", "gradient"),
     "eq10": ("corrected", "literal"),
     # "icp" (multibeam alignment) is registered by estimator.pairs_icp; see estimator.loop_closure
-    "pair_source": ("auto", "track", "given", "icp"),
+    "pair_source": ("auto", "track", "given", "icp", "survey"),
+    "robust_loss": ("linear", "huber", "cauchy"),
 }
 
 
@@ -89,9 +95,29 @@ class FitConfig:
     # residuals of the previous fit, this many times (variance-component estimation)
     variance_iterations: int = 0
     loop_refine_iterations: int = 1  # "track": re-pair on the DVL track under the fitted heading, refit
+    # uncertainty (estimator.uncertainty): sounding, position and heading covariances in the Estimate
+    covariance: bool = True
+    # weighting="sigma": account for time-correlated noise (see estimator.weights): inflate the σ of
+    # rows that share one noise draw (DVL noise blocks; INS residual correlation time)
+    correlated_noise: bool = False
+    # DVL screening before the fit (estimator.dvl_screen): velocity outliers flagged and replaced by
+    # the local median in Eq. 10's integral, dropouts bridged; sentinel and duplicate pings are
+    # always left out (survey.dvl.ping_flags)
+    dvl_screen: bool = True
+    # robust loss on the DVL objectives (A2, A3) and the loop pairs (A4) by IRLS (estimator.robust)
+    robust_loss: str = "linear"
+    robust_iterations: int = 8
+    robust_objectives: tuple[str, ...] = ("A2", "A4")
     name: str = "custom"
 
     def __post_init__(self) -> None:
+        if isinstance(self.robust_objectives, list | str):
+            object.__setattr__(self, "robust_objectives", tuple([self.robust_objectives] if isinstance(
+                self.robust_objectives, str) else self.robust_objectives))
+        for obj in self.robust_objectives:
+            if obj not in ("A2", "A3", "A4"):
+                _bad("robust_objectives", self.robust_objectives,
+                     f"unknown objective {obj!r}; robust losses apply to 'A2', 'A3', 'A4'")
         if isinstance(self.objectives, list | str):
             object.__setattr__(self, "objectives", tuple([self.objectives] if isinstance(
                 self.objectives, str) else self.objectives))
@@ -107,7 +133,15 @@ class FitConfig:
             _bad("loop_refine_iterations", self.loop_refine_iterations, "must be an integer >= 0")
         if self.loop_rate_grid < 3:
             _bad("loop_rate_grid", self.loop_rate_grid, "must be >= 3")
-        positive = ["sounding_interval_s", "mu2", "mu3", "mu4", "mu5", "outer_tolerance",
+        if not _is_number(self.sounding_interval_s) or self.sounding_interval_s < 0:
+            _bad("sounding_interval_s", self.sounding_interval_s,
+                 "must be a finite number >= 0 (0: every DVL ping is a sounding)")
+        if not isinstance(self.robust_iterations, int) or self.robust_iterations < 1:
+            _bad("robust_iterations", self.robust_iterations, "must be an integer >= 1")
+        for name in ("covariance", "correlated_noise", "dvl_screen"):
+            if not isinstance(getattr(self, name), bool):
+                _bad(name, getattr(self, name), "must be true or false")
+        positive = ["mu2", "mu3", "mu4", "mu5", "outer_tolerance",
                     "loop_rate_bound_rad_s", "loop_pair_distance_m", "loop_cap_m"]
         for name in positive:
             value = getattr(self, name)
@@ -150,13 +184,15 @@ class FitConfig:
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
         out["objectives"] = list(self.objectives)
+        out["robust_objectives"] = list(self.robust_objectives)
         return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> FitConfig:
         data = dict(data)
-        if "objectives" in data:
-            data["objectives"] = tuple(data["objectives"])
+        for key in ("objectives", "robust_objectives"):
+            if key in data:
+                data[key] = tuple(data[key])
         return cls().replace(**data)
 
 
@@ -175,6 +211,11 @@ _PRESETS: dict[str, tuple[str, FitConfig]] = {
     "matched": ("the paper's splines, weights 1/sigma^2: the DVL's from the survey's stated noise, "
                 "the INS's re-estimated from the residuals (2 variance-component passes)",
                 FitConfig(name="matched", weighting="sigma", variance_iterations=2)),
+    "full": ("full rate: every DVL ping a sounding, weights 1/sigma^2 from the sensors, the sigma of "
+             "rows sharing one noise draw inflated (DVL noise blocks, INS residual correlation time), "
+             "INS sigmas by variance components",
+             FitConfig(name="full", sounding_interval_s=0.0, weighting="sigma", variance_iterations=2,
+                       correlated_noise=True)),
 }
 
 

@@ -43,6 +43,14 @@ class Estimate:
     vehicle_pos_b_m: np.ndarray        # (n, 3)
     vehicle_yaw_b_rad: np.ndarray      # (n,)
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    # uncertainty (estimator.uncertainty); None when the fit was asked not to compute it
+    sounding_cov_b_m2: np.ndarray | None = None        # (n, 2, 2) in b, gauge of the fit
+    sounding_shape_cov_b_m2: np.ndarray | None = None  # (n, 2, 2) in b, rigid gauge removed
+    position_control_cov_m2: np.ndarray | None = None  # (2 N_x, 2 N_x), (north, east) per point
+    heading_control_cov_rad2: np.ndarray | None = None  # (N_ψ, N_ψ); the gauge c_1 has zero variance
+    # robust-loss flags, kept (not deleted): "A2_rejected" (n,), "A3_rejected" (n−1,), "A4_rejected"
+    # (p,) booleans and the matching "*_robust_weight" IRLS weights in (0, 1]
+    flags: dict[str, np.ndarray] = field(default_factory=dict)
 
     # ---- motion ---------------------------------------------------------------------------------
     def _check(self, t_s) -> np.ndarray:
@@ -74,6 +82,23 @@ class Estimate:
         t = self._check(t_s)
         return BSpline(self.heading_knots_s, self.heading_control_rad, self.heading_degree
                        ).derivative()(t)
+
+    def heading_sigma_rad(self, t_s) -> np.ndarray:
+        """1-σ uncertainty of ψ(t) relative to the gauge ψ(t_1) = 0 (rad): √(B_ψ Σ_c B_ψᵀ)."""
+        if self.heading_control_cov_rad2 is None:
+            raise EstimatorError("this estimate has no covariance (fit with covariance=True)")
+        t = self._check(t_s)
+        basis = BSpline.design_matrix(t, self.heading_knots_s, self.heading_degree).toarray()
+        return np.sqrt(np.maximum(np.einsum("ti,ij,tj->t", basis, self.heading_control_cov_rad2,
+                                            basis), 0.0))
+
+    def sounding_sigma_m(self, shape: bool = True) -> np.ndarray:
+        """Per-sounding horizontal 1-σ radius √(trace Σ_i) (m); ``shape``: with the rigid gauge
+        removed (the uncertainty of the map's shape, as rms_warp_m measures it)."""
+        cov = self.sounding_shape_cov_b_m2 if shape else self.sounding_cov_b_m2
+        if cov is None:
+            raise EstimatorError("this estimate has no covariance (fit with covariance=True)")
+        return np.sqrt(np.trace(cov, axis1=1, axis2=2))
 
     @property
     def total_cost(self) -> float:
@@ -122,6 +147,22 @@ class Estimate:
             "vehicle_yaw_b_rad": var(("sounding",), self.vehicle_yaw_b_rad, "rad",
                                      "vehicle yaw in the iceberg frame b"),
         }
+        if self.sounding_cov_b_m2 is not None:
+            data["sounding_cov_b_m2"] = var(("sounding", "axis2", "axis2_"), self.sounding_cov_b_m2,
+                                            "m2", "sounding covariance in b (north, east), gauge of the fit")
+            data["sounding_shape_cov_b_m2"] = var(("sounding", "axis2", "axis2_"),
+                                                  self.sounding_shape_cov_b_m2, "m2",
+                                                  "sounding covariance in b, rigid gauge removed")
+            data["position_control_cov_m2"] = var(("position_dof", "position_dof_"),
+                                                  self.position_control_cov_m2, "m2",
+                                                  "position control point covariance (north, east per point)")
+            data["heading_control_cov_rad2"] = var(("heading_control", "heading_control_"),
+                                                   self.heading_control_cov_rad2, "rad2",
+                                                   "heading control point covariance")
+        flag_dims = {"A2": "sounding", "A3": "interval", "A4": "pair"}
+        for name, value in self.flags.items():
+            data[f"flag_{name}"] = var((flag_dims[name[:2]],), np.asarray(value).astype(
+                np.int8 if name.endswith("_rejected") else np.float64), "1", f"robust-loss {name}")
         attrs = {"format": "iceberg-auv-estimate", "format_version": "1",
                  "config": json.dumps(self.config.to_dict()),
                  "costs": json.dumps(self.costs), "diagnostics": json.dumps(_jsonable(self.diagnostics)),
@@ -215,4 +256,10 @@ def read_estimate(path: str | Path) -> Estimate:
         costs=json.loads(ds.attrs["costs"]), pairs=a["pairs"].reshape(-1, 3),
         vehicle_t_s=a["vehicle_t_s"], vehicle_pos_b_m=a["vehicle_pos_b_m"],
         vehicle_yaw_b_rad=a["vehicle_yaw_b_rad"], diagnostics=json.loads(ds.attrs["diagnostics"]),
+        sounding_cov_b_m2=a.get("sounding_cov_b_m2"),
+        sounding_shape_cov_b_m2=a.get("sounding_shape_cov_b_m2"),
+        position_control_cov_m2=a.get("position_control_cov_m2"),
+        heading_control_cov_rad2=a.get("heading_control_cov_rad2"),
+        flags={name[5:]: (a[name].astype(bool) if name.endswith("_rejected") else a[name])
+               for name in a if name.startswith("flag_")},
     )

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from estimator import inner
+from estimator import dvl_screen, inner, uncertainty
 from estimator.config import FitConfig, method_preset
 from estimator.errors import EstimatorError
 from estimator.estimate import Estimate
@@ -46,7 +46,8 @@ def resolve_pair_source(config: FitConfig, survey: Survey, pairs=None) -> FitCon
 def prepare(survey: Survey, config: FitConfig, pairs=None):
     """Steps 1–4: observations, bases, pairs, the inner problem and the heading search."""
     config = resolve_pair_source(config, survey, pairs)
-    obs = build_observations(survey, config.sounding_interval_s)
+    obs = build_observations(survey, config.sounding_interval_s,
+                             dvl_screen.ScreenConfig() if config.dvl_screen else None)
     t1, tn = float(obs.t_s[0]), float(obs.t_s[-1])
     pos_basis = SplineBasis(t1, tn, config.position_degree, config.position_elements, name="position spline")
     psi_basis = SplineBasis(t1, tn, config.heading_degree, config.heading_elements, name="heading spline")
@@ -73,10 +74,13 @@ def prepare(survey: Survey, config: FitConfig, pairs=None):
     return obs, pos_basis, psi_basis, loop, weights, problem, search, warnings
 
 
-def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None) -> Estimate:
+def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, heading=None) -> Estimate:
     """Fit ``survey`` with ``config`` (a method name from :func:`list_methods` or a FitConfig).
 
     ``pairs`` (p × 3: k, j, α over the selected soundings) replaces the loop-closure search.
+    ``heading`` = (t_s, heading_rad, rate_rad_s) samples of a heading known from elsewhere (an
+    iceberg-mounted compass; or the truth, for an accuracy floor) replaces the outer search: the map
+    is the inner solution (Eq. 17) under that heading, interpolated linearly to the DVL pings.
     Raises :class:`EstimatorError` on bad input; never returns a non-finite map.
     """
     start = time.perf_counter()
@@ -84,13 +88,15 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None) -> Est
     if not isinstance(survey, Survey):
         raise EstimatorError(f"survey must be an estimator.Survey, got {type(survey).__name__}")
     config = resolve_pair_source(config, survey, pairs)
+    if heading is not None:
+        return _fit_known_heading(survey, config, pairs, heading, start)
     if config.pair_source == "icp" and pairs is None:
         from estimator import pairs_icp
 
         if not pairs_icp.survey_is_bound():
             return pairs_icp.fit_icp(survey, config)
     if config.weighting == "sigma" and config.variance_iterations > 0:
-        return _fit_variance_components(survey, config, pairs, start)
+        return _fit_variance_components(survey, config, pairs, start, heading)
     obs, pos_basis, psi_basis, loop, weights, problem, search, warnings = prepare(survey, config, pairs)
     # start: the constant-rate heading ψ = ω (t − t_1), exact in the spline via Greville abscissae
     rate0 = 0.0 if loop is None else loop.rate_rad_s
@@ -122,19 +128,124 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None) -> Est
         result = _outer(search, config, c_new)
         solves += result.inner_solves
         refinements += 1
+    flags: dict[str, np.ndarray] = {}
+    if config.robust_loss != "linear":
+        problem, search, result, flags, irls_notes = _irls(obs, config, problem, search, result, loop)
+        solves += result.inner_solves
+        notes.extend(irls_notes)
     result = dataclasses.replace(result, inner_solves=solves)
     if not result.converged:
         warnings.append(f"outer loop ({config.outer}) did not converge: {result.message}")
     sol, _ = search.evaluate(result.c_free)
     heading_c = search.full(result.c_free)
+    cov = None
+    if config.covariance:
+        cov_search = search
+        if config.correlated_noise:
+            cov_search = _correlation_inflated_search(obs, config, problem, search, sol)
+        jac, dtheta = cov_search.jacobian_and_dtheta(result.c_free)
+        cov_sol, _ = cov_search.evaluate(result.c_free)
+        cov = uncertainty.fit_covariance(cov_sol, jac, dtheta, psi_basis.n_basis, config.weighting)
     est = _build_estimate(config, obs, pos_basis, psi_basis, heading_c, sol, loop, weights, result,
-                          warnings, search, time.perf_counter() - start)
+                          warnings, search, time.perf_counter() - start, cov)
     est.diagnostics["loop_refinements"] = refinements
     est.diagnostics["notes"] = notes
+    if flags:
+        est.flags.update(flags)
+        est.diagnostics["rejected"] = {name: int(np.count_nonzero(v)) for name, v in flags.items()
+                                       if name.endswith("_rejected")}
     return est
 
 
-def _fit_variance_components(survey: Survey, config: FitConfig, pairs, start: float) -> Estimate:
+# the median of a χ_d variable: robust scale of row norms of d-dimensional unit-σ residuals
+_CHI_MEDIAN = {1: 0.6744897501960817, 2: 1.1774100225154747}
+
+
+def _irls(obs, config: FitConfig, problem, search, result, loop):
+    """Robust losses on A2, A3 (DVL) and A4 (loop pairs) by iteratively reweighted least squares.
+
+    Each pass takes the rows' residuals whitened by their base weights, divides them by a robust
+    scale (the median row norm over that of a χ_d of unit σ: the σ's may be only relative), sets
+    per-row weights w(‖z‖) of ``config.robust_loss`` (:mod:`estimator.robust`) and refits the
+    heading from the last one. It stops when no weight moves by more than 1e-3, or after
+    ``robust_iterations`` passes. Returns the reweighted problem and search, the result, the flags
+    (robust weights and the rows the loss rejects, kept in the Estimate) and notes.
+    """
+    from estimator import robust
+
+    base = problem
+    base_whiten = problem.pair_whiten
+    if base_whiten is None and problem.pair_k.size:
+        base_whiten = np.broadcast_to(np.sqrt(problem.w4) * np.eye(2), (problem.pair_k.size, 2, 2))
+    omega = {name: None for name in config.robust_objectives}
+    solves, notes, c_free = 0, [], result.c_free
+    dims = {"A2": 2, "A3": 2, "A4": 1 if (base.pair_whiten is not None and problem.pair_k.size and
+                                          np.linalg.matrix_rank(base.pair_whiten[0]) == 1) else 2}
+    flags: dict[str, np.ndarray] = {}
+    passes = 0
+    for passes in range(1, config.robust_iterations + 1):  # noqa: B007 - reported below
+        sol, _ = search.evaluate(c_free)
+        moved = 0.0
+        for name in omega:
+            if name not in sol.rows:
+                continue
+            z = sol.residual[sol.rows[name]].reshape(-1, 2)
+            if omega[name] is not None:                       # back to the base whitening
+                z = z / np.sqrt(np.maximum(omega[name], 1e-300))[:, None]
+            norms = robust.row_norms(z)
+            scale = max(float(np.median(norms)) / _CHI_MEDIAN[dims[name]], 1e-12)
+            new = robust.row_weights(z / scale, config.robust_loss)
+            if omega[name] is not None:
+                moved = max(moved, float(np.abs(new - omega[name]).max()))
+            else:
+                moved = np.inf
+            omega[name] = new
+            flags[f"{name}_robust_weight"] = new
+            flags[f"{name}_rejected"] = robust.rejected_rows(z / scale, config.robust_loss)
+        if moved <= 1e-3:
+            break
+        changes = {}
+        if omega.get("A2") is not None:
+            changes["w2"] = base.w2 * omega["A2"]
+        if omega.get("A3") is not None:
+            changes["w3"] = base.w3 * omega["A3"]
+        if omega.get("A4") is not None and base_whiten is not None:
+            changes["pair_whiten"] = base_whiten * np.sqrt(omega["A4"])[:, None, None]
+        problem = dataclasses.replace(base, **changes)
+        search = HeadingSearch(obs=obs, problem=problem, basis=search.basis, eq10=config.eq10)
+        result = _outer(search, config, c_free)
+        solves += result.inner_solves
+        c_free = result.c_free
+    notes.append(f"robust loss {config.robust_loss}: {passes} IRLS passes")
+    result = dataclasses.replace(result, inner_solves=solves)
+    return problem, search, result, flags, notes
+
+
+def _correlation_inflated_search(obs, config, problem, search, sol):
+    """The heading search whose normal equations give the covariance under correlated INS noise.
+
+    The A1 and A2 residuals of a full-rate fit are far from white: consecutive rows share one
+    slowly varying INS error, so a white model would count each correlation time τ's rows as
+    τ/Δt independent measurements and make the covariance that much too small. The covariance is
+    therefore taken from the normal equations with w1, w2 divided by κ = τ/Δt (τ the residuals'
+    integrated autocorrelation time, :func:`estimator.uncertainty.integrated_correlation_s`): the
+    information of one independent row per correlation time. The estimate itself keeps its weights.
+    """
+    interval = float(np.median(np.diff(obs.t_s)))
+    kappa = {}
+    for name in ("A1", "A2"):
+        if name in sol.rows:
+            tau = uncertainty.integrated_correlation_s(sol.residual[sol.rows[name]].reshape(-1, 2), interval)
+            kappa[name] = max(1.0, tau / interval)
+    changes = {"w1": problem.w1 / kappa.get("A1", 1.0)}
+    if "A2" in kappa:
+        changes["w2"] = problem.w2 / kappa["A2"]
+    inflated = dataclasses.replace(problem, **changes)
+    return HeadingSearch(obs=obs, problem=inflated, basis=search.basis, eq10=config.eq10)
+
+
+def _fit_variance_components(survey: Survey, config: FitConfig, pairs, start: float,
+                             heading=None) -> Estimate:
     """Variance-component estimation for the inertial objectives A1 and A2.
 
     The INS error after back-smoothing is smooth, and the part of it that the position spline can
@@ -144,9 +255,14 @@ def _fit_variance_components(survey: Survey, config: FitConfig, pairs, start: fl
     dof) of the previous fit, then refits: a simplified variance-component estimate (no redundancy
     numbers, a fixed number of passes, so not iterated to its fixed point). The DVL σ's stay as
     stated, since they come from the sensor's specification.
+
+    The INS residuals are not white (the fit reports their integrated autocorrelation time as
+    ``diagnostics["residual_correlation_s"]``). Inflating σ̂ by √(τ/Δt) to match the information of
+    one row per correlation time was tried for the ``full`` preset and doubled its map error on the
+    paper surveys (0.45 → 0.71 m, seeds 0–2), so σ̂ is used as estimated.
     """
     base = config.replace(variance_iterations=0)
-    est = fit(survey, base, pairs=pairs)
+    est = fit(survey, base, pairs=pairs, heading=heading)
     n_rows = 2 * est.n
     dof = max(n_rows - 2 * est.position_control_m.shape[0], 1)
     for _ in range(config.variance_iterations):
@@ -158,7 +274,7 @@ def _fit_variance_components(survey: Survey, config: FitConfig, pairs, start: fl
             updates["sigma_velocity_m_s"] = float(sig["sigma_velocity_m_s"]
                                                   * np.sqrt(est.costs["A2"] / max(n_rows, 1)))
         updates = {k: max(v, 1e-6) for k, v in updates.items()}
-        est = fit(survey, base.replace(**updates), pairs=pairs)
+        est = fit(survey, base.replace(**updates), pairs=pairs, heading=heading)
     est.diagnostics["variance_iterations"] = config.variance_iterations
     est.diagnostics["fit_seconds"] = time.perf_counter() - start
     return dataclasses.replace(est, config=config)
@@ -203,7 +319,7 @@ def _outer(search: HeadingSearch, config: FitConfig, c0: np.ndarray):
 
 
 def _build_estimate(config, obs: Observations, pos_basis, psi_basis, heading_c, sol, loop, weights,
-                    result, warnings, search, seconds) -> Estimate:
+                    result, warnings, search, seconds, cov=None) -> Estimate:
     b = sol.sounding_b_m
     for name, value in (("sounding_b_m", b), ("position control points", sol.control_points_m),
                         ("heading control points", heading_c)):
@@ -224,6 +340,10 @@ def _build_estimate(config, obs: Observations, pos_basis, psi_basis, heading_c, 
         vehicle_t_s=obs.t_s, vehicle_pos_b_m=np.column_stack([veh_h, obs.vehicle_pos_ned_m[:, 2]]),
         vehicle_yaw_b_rad=np.angle(np.exp(1j * (obs.vehicle_yaw_rad - psi))),
         diagnostics={},
+        sounding_cov_b_m2=None if cov is None else cov.sounding_b_m2,
+        sounding_shape_cov_b_m2=None if cov is None else cov.sounding_shape_b_m2,
+        position_control_cov_m2=None if cov is None else cov.position_control_m2,
+        heading_control_cov_rad2=None if cov is None else cov.heading_control_rad2,
     )
     gaps = est.loop_gaps_m()
     est.diagnostics.update({
@@ -235,8 +355,67 @@ def _build_estimate(config, obs: Observations, pos_basis, psi_basis, heading_c, 
         "loop_gap_max_m": float(gaps.max()) if gaps.size else float("nan"),
         "loop_rate_rad_s": None if loop is None else loop.rate_rad_s,
         "pair_source": None if loop is None else loop.source,
-        "sigmas": weights.sigmas, "total_cost": est.total_cost,
+        "sigmas": weights.sigmas, "total_cost": est.total_cost, "screening": obs.screening,
+        "residual_correlation_s": {
+            name: uncertainty.integrated_correlation_s(sol.residual[sol.rows[name]].reshape(-1, 2),
+                                                       float(np.median(np.diff(obs.t_s))))
+            for name in ("A1", "A2") if name in sol.rows},
     })
+    if cov is not None:
+        est.diagnostics["variance_factor"] = cov.variance_factor
+        est.diagnostics["variance_factor_a_posteriori"] = cov.variance_factor_a_posteriori
     if not np.isfinite(est.total_cost):
         raise EstimatorError("the fit produced a non-finite cost")
+    return est
+
+
+def _fit_known_heading(survey: Survey, config: FitConfig, pairs, heading, start: float) -> Estimate:
+    """The inner solution under a heading known at every ping (``fit(..., heading=...)``)."""
+    if config.weighting == "sigma" and config.variance_iterations > 0:
+        return _fit_variance_components(survey, config, pairs, start, heading)
+    try:
+        t_h, psi_h, rate_h = (np.asarray(a, dtype=np.float64) for a in heading)
+    except (TypeError, ValueError) as exc:
+        raise EstimatorError("heading must be (t_s, heading_rad, rate_rad_s) arrays") from exc
+    for name, value in (("heading t_s", t_h), ("heading_rad", psi_h), ("rate_rad_s", rate_h)):
+        if value.ndim != 1 or value.size != t_h.size or value.size < 2:
+            raise EstimatorError(f"{name} must be 1-D with one entry per heading sample (>= 2), "
+                                 f"has shape {value.shape}")
+        bad = ~np.isfinite(value)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise EstimatorError(f"{name}[{i}] = {float(value[i])!r} is not finite")
+    if (np.diff(t_h) <= 0).any():
+        i = int(np.argmax(np.diff(t_h) <= 0)) + 1
+        raise EstimatorError(f"heading t_s[{i}] = {t_h[i]!r} is not after t_s[{i - 1}] = {t_h[i - 1]!r}")
+    obs, pos_basis, psi_basis, loop, weights, problem, search, warnings = prepare(survey, config, pairs)
+    t = obs.t_ping_s
+    if t[0] < t_h[0] or t[-1] > t_h[-1]:
+        raise EstimatorError(f"heading samples span [{t_h[0]}, {t_h[-1]}] s, not the soundings' "
+                             f"[{t[0]}, {t[-1]}] s")
+    psi = np.interp(t, t_h, psi_h)
+    rate = np.interp(t, t_h, rate_h)
+    if loop is not None and loop.source.startswith("track"):       # pair on the track of this heading
+        points = sounding_track(obs, psi, rate)
+        try:
+            new = pairs_on_track(obs, config, loop.rate_rad_s, points=points)
+            loop = new
+            problem = dataclasses.replace(problem, **_pair_rows(new, weights))
+            search = HeadingSearch(obs=obs, problem=problem, basis=psi_basis, eq10=config.eq10)
+        except EstimatorError as exc:
+            warnings.append(f"pairs on the known heading's track failed ({exc}); kept the first pairs")
+    sol = search.evaluate_heading(psi, rate)
+    # the Estimate's heading spline: least squares to the known heading at the pings (ψ(t_1) free)
+    basis = psi_basis.values(t).toarray()
+    heading_c = np.linalg.lstsq(basis, psi, rcond=None)[0]
+    cov = None
+    if config.covariance:
+        cov = uncertainty.fit_covariance(sol, None, None, psi_basis.n_basis, config.weighting)
+    from estimator.outer import OuterResult
+
+    result = OuterResult(c_free=heading_c[1:], iterations=0, inner_solves=1, converged=True,
+                         message="heading given", seconds=0.0)
+    est = _build_estimate(config, obs, pos_basis, psi_basis, heading_c, sol, loop, weights, result,
+                          warnings, search, time.perf_counter() - start, cov)
+    est.diagnostics["heading_source"] = "given"
     return est

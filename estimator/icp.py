@@ -14,6 +14,13 @@ residual ``r = n · (p' − q)`` in (θ, t): ``∂p'/∂θ = J (p' − c − t)`
 Correspondences are gated by point distance (the gate shrinks with the robust residual scale),
 trimmed (only the best ``trim_fraction`` kept) and Huber-weighted.
 
+Convergence: the step (rotation × extent + translation) falls below ``tolerance_m``, or the
+iteration has entered a small limit cycle: the gated, trimmed correspondence set is discrete, so
+it can flip among a few sets for ever, the state returning (within ``tolerance_m``) to where it
+was 2–8 iterations back. A cycle whose states all lie within ``cycle_tolerance_m`` (1 cm, below
+the weak-direction uncertainty of a typical swath) of their mean counts as converged, and the
+result is that mean.
+
 Failure flags (never a silent bad answer): too few inliers (count or fraction of the source),
 residual RMS above a bound, transform out of bounds, not converged, and degenerate (the
 weakest direction of the Gauss–Newton information is so weak that its 1-σ translation
@@ -46,6 +53,7 @@ class IcpConfig:
     normal_neighbours: int = 12
     max_source_points: int = 20000       # deterministic stride subsample of the source
     tolerance_m: float = 1e-4            # step size (rotation × extent + translation) to stop
+    cycle_tolerance_m: float = 0.01      # a limit cycle this small (radius, m) counts as converged
     min_inliers: int = 200
     min_inlier_fraction: float = 0.3     # of the (subsampled) source points
     max_residual_rms_m: float = 0.5
@@ -60,8 +68,8 @@ class IcpConfig:
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise EstimatorError(f"IcpConfig.{name} = {value!r}: must be an integer >= 1")
         for name in ("gate_start_m", "gate_min_m", "gate_scale", "huber_m", "tolerance_m",
-                     "max_residual_rms_m", "max_translation_m", "max_rotation_rad", "max_sigma_m",
-                     "min_eigen_ratio"):
+                     "cycle_tolerance_m", "max_residual_rms_m", "max_translation_m", "max_rotation_rad",
+                     "max_sigma_m", "min_eigen_ratio"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise EstimatorError(f"IcpConfig.{name} = {value!r}: must be a finite number > 0")
@@ -134,6 +142,21 @@ def _subsample(n: int, m: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, m).round().astype(np.int64))
 
 
+def _cycle(history: list[np.ndarray], tolerance_m: float, cycle_tolerance_m: float,
+           max_length: int = 8) -> np.ndarray | None:
+    """The states of a limit cycle the iteration has entered, or None: the newest state is within
+    ``tolerance_m`` of the one ``L`` iterations back (2 ≤ L ≤ ``max_length``), and the L states of
+    the cycle lie within ``cycle_tolerance_m`` of their mean."""
+    x = history[-1]
+    for length in range(2, min(max_length, len(history) - 1) + 1):
+        if np.linalg.norm(x - history[-1 - length]) < tolerance_m:
+            states = np.array(history[-length:])
+            if np.max(np.linalg.norm(states - states.mean(axis=0), axis=1)) < cycle_tolerance_m:
+                return states
+            return None
+    return None
+
+
 def icp_2d(source_m: np.ndarray, target_m: np.ndarray, config: IcpConfig | None = None, *,
            initial_rotation_rad: float = 0.0, initial_offset_m=(0.0, 0.0),
            target_normals: np.ndarray | None = None, target_tree: KDTree | None = None) -> IcpResult:
@@ -168,6 +191,7 @@ def icp_2d(source_m: np.ndarray, target_m: np.ndarray, config: IcpConfig | None 
     converged = False
     iterations = 0
     info = np.eye(3)
+    history = [np.array([theta * extent, *t])]  # states (θ·extent, t), m, to detect a cycle
     for iteration in range(1, cfg.max_iterations + 1):
         iterations = iteration
         cs, sn = np.cos(theta), np.sin(theta)
@@ -200,6 +224,13 @@ def icp_2d(source_m: np.ndarray, target_m: np.ndarray, config: IcpConfig | None 
         scale = 1.4826 * float(np.median(dist[gated]))
         gate = float(np.clip(cfg.gate_scale * scale, cfg.gate_min_m, gate))
         if np.linalg.norm(step) < cfg.tolerance_m:
+            converged = True
+            break
+        history.append(np.array([theta * extent, *t]))
+        cycle = _cycle(history, cfg.tolerance_m, cfg.cycle_tolerance_m)
+        if cycle is not None:  # settle at the centre of the cycle
+            centre = cycle.mean(axis=0)
+            theta, t = float(centre[0] / extent), centre[1:].copy()
             converged = True
             break
     # final correspondences at the final transform

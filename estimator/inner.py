@@ -407,12 +407,13 @@ def condition_estimate(sol: InnerSolution, max_iterations: int = 5) -> float:
 
 def heading_jacobian(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndarray,
                      rate_rad_s: np.ndarray, basis_psi: np.ndarray, dbasis_psi: np.ndarray,
-                     ddisp: np.ndarray | None) -> np.ndarray:
+                     ddisp: np.ndarray | None, return_dtheta: bool = False):
     """Exact Jacobian of the variable-projection residual r(c) = W(A(c)θ*(c) − y(c)) (Eq. 18).
 
     ``basis_psi``/``dbasis_psi`` (n × N_ψ) are the heading basis and its derivative at the soundings;
     ``ddisp`` (n−1, 2, N_ψ) is ∂d̂/∂c. With G = ∂(WA)θ* − ∂(Wy) and dÃᵀ r, the Golub–Pereyra formula
-    gives dr = G − WA N⁻¹ (AᵀW G + ∂(WA)ᵀ r). Returns (rows, N_ψ).
+    gives dr = G − WA N⁻¹ (AᵀW G + ∂(WA)ᵀ r). Returns (rows, N_ψ); with ``return_dtheta`` also
+    ∂θ*/∂c = −N⁻¹ (AᵀW G + ∂(WA)ᵀ r) (unknowns, N_ψ; internal order), for the uncertainty.
     """
     n = problem.n
     nc_psi = basis_psi.shape[1]
@@ -450,4 +451,6 @@ def heading_jacobian(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndar
         g[rows["A3"]] = -(sw * ddisp).reshape(2 * (n - 1), nc_psi)    # Eq. 14: −∂d̂/∂c
     # one set of back-substitutions with the factors of θ* (no new factorisation)
     z = sol.solve_normal(sol.apply_matrix_t(g) + dat_r)
+    if return_dtheta:
+        return g - sol.apply_matrix(z), -z
     return g - sol.apply_matrix(z)

@@ -303,8 +303,51 @@ def given_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None) 
     return LoopPairs(k=k, j=j, alpha=alpha, distance_m=gap(rate), rate_rad_s=rate, source="given")
 
 
+def survey_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None = None) -> LoopPairs:
+    """Pair source ``"survey"``: the survey's own loop-closure record (``survey.loop_closure``: times
+    (t_late, t_early) at which a place-recognition front end saw the same ice).
+
+    The late time goes to its nearest sounding k; the early time is shifted by the same offset
+    (t_k − t_late, the vehicle holds its speed along the wall on both passes) and placed between the
+    soundings j, j+1 around it (α linear in time). Detections outside the soundings' span are
+    dropped. ω, for the outer loop's start, minimises the *median* squared pair gap of the constant-
+    rate track, so that a minority of false detections does not move it."""
+    times = obs.loop_closure_t_s
+    if times is None or times.shape[0] == 0:
+        raise EstimatorError("FitConfig.pair_source = 'survey' but the survey has no loop_closure record")
+    t = obs.t_s
+    t_late, t_early = times[:, 0], times[:, 1]
+    right = np.clip(np.searchsorted(t, t_late), 1, t.size - 1)
+    k = np.where(t_late - t[right - 1] <= t[right] - t_late, right - 1, right)
+    t_e = t_early + (t[k] - t_late)
+    j = np.searchsorted(t, t_e, side="right") - 1
+    ok = (j >= 0) & (j < t.size - 1) & (t_late >= t[0]) & (t_late <= t[-1])
+    k, j, t_e = k[ok], j[ok], t_e[ok]
+    ok = (k != j) & (k != j + 1)
+    k, j, t_e = k[ok], j[ok], t_e[ok]
+    if k.size == 0:
+        raise EstimatorError("survey.loop_closure: no detection falls inside the soundings' span")
+    alpha = np.clip((t_e - t[j]) / (t[j + 1] - t[j]), 0.0, 1.0)
+
+    def gap(rate: float) -> np.ndarray:
+        p = _sounding_track(obs, rate)
+        return np.linalg.norm(p[k] - ((1 - alpha)[:, None] * p[j] + alpha[:, None] * p[j + 1]), axis=1)
+
+    bound = config.loop_rate_bound_rad_s
+    grid = np.linspace(-bound, bound, config.loop_rate_grid)
+    values = np.array([np.median(gap(r) ** 2) for r in grid])
+    best = int(np.argmin(values))
+    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
+    res = minimize_scalar(lambda r: float(np.median(gap(r) ** 2)), bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-12 + 1e-6 * (hi - lo)})
+    rate = float(res.x)
+    return LoopPairs(k=k.astype(np.int64), j=j.astype(np.int64), alpha=alpha, distance_m=gap(rate),
+                     rate_rad_s=rate, source="survey")
+
+
 register_pair_source("track", track_pairs)
 register_pair_source("given", given_pairs)
+register_pair_source("survey", survey_pairs)
 
 # The "icp" source (multibeam alignment) lives in estimator.pairs_icp and registers itself on import.
 import estimator.pairs_icp  # noqa: E402, F401

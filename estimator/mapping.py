@@ -13,7 +13,12 @@ Nav is interpolated to the ping times: linear in position, Slerp in attitude (as
 :func:`estimator.observations.build_observations`).
 
 The raw ping × beam grid is kept: :class:`MultibeamMap` holds the valid points (m, 3) with their
-ping and beam indices, and a per-cell flag grid (no return / outside the estimate's span / valid).
+ping and beam indices, and a per-cell flag grid (valid / no return / range spike / outside the
+estimate's span).
+
+Range spikes: by default the ranges are first screened (:func:`estimator.multibeam_screen.screen_spikes`,
+motion-independent); flagged beams are cast nowhere and flagged :data:`FLAG_SPIKE` in the grid, so
+callers see which beams were excluded (:attr:`MultibeamMap.spikes`, :attr:`MultibeamMap.n_spikes`).
 The swath mesh uses the grid's own topology: two triangles per cell whose four corners are valid
 and whose edges are all shorter than a threshold.
 
@@ -31,12 +36,14 @@ import numpy as np
 from scipy.spatial.transform import Slerp
 
 from estimator.errors import EstimatorError
+from estimator.multibeam_screen import SpikeScreen, resolve_screen, screen_spikes
 from estimator.survey import Survey
 
 #: cell flags of :attr:`MultibeamMap.flags`
 FLAG_VALID = 0
 FLAG_NO_RETURN = 1
 FLAG_OUTSIDE_SPAN = 2
+FLAG_SPIKE = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,8 +52,9 @@ class MultibeamMap:
 
     ``points_b_m`` (m, 3): valid beams in b (x, y, z down), metres, ordered ping-major then beam.
     ``ping_index``, ``beam_index`` (m,): where each point sits in the survey's (P, B) grid.
-    ``flags`` (P, B) int8: :data:`FLAG_VALID`, :data:`FLAG_NO_RETURN` (NaN range) or
-    :data:`FLAG_OUTSIDE_SPAN` (ping outside the motion's time span).
+    ``flags`` (P, B) int8: :data:`FLAG_VALID`, :data:`FLAG_NO_RETURN` (NaN range),
+    :data:`FLAG_SPIKE` (a return flagged as a range spike, excluded; takes precedence over the
+    span) or :data:`FLAG_OUTSIDE_SPAN` (ping outside the motion's time span).
     ``t_s`` (P,): ping times, s.
     """
 
@@ -60,6 +68,16 @@ class MultibeamMap:
     def valid(self) -> np.ndarray:
         """(P, B) bool: the cell holds a point."""
         return self.flags == FLAG_VALID
+
+    @property
+    def spikes(self) -> np.ndarray:
+        """(P, B) bool: returns excluded as range spikes."""
+        return self.flags == FLAG_SPIKE
+
+    @property
+    def n_spikes(self) -> int:
+        """The number of returns excluded as range spikes."""
+        return int(np.count_nonzero(self.flags == FLAG_SPIKE))
 
     @property
     def size(self) -> int:
@@ -169,13 +187,26 @@ def beam_vectors_i(survey: Survey) -> tuple[np.ndarray, np.ndarray]:
     return mb.range_m[:, :, None] * dirs, pos
 
 
+def spike_flags(survey: Survey, screen: SpikeScreen | bool | None = True) -> np.ndarray | None:
+    """(P, B) bool: the survey's multibeam returns flagged as range spikes
+    (:func:`~estimator.multibeam_screen.screen_spikes`); None when ``screen`` is False / None."""
+    mb = survey.multibeam
+    if mb is None:
+        raise EstimatorError("the survey has no multibeam record; no map can be made")
+    settings = resolve_screen(screen)
+    if settings is None:
+        return None
+    return screen_spikes(mb.range_m, mb.beam_angle_rad, settings)[1]
+
+
 def cast_multibeam(survey: Survey, heading_rad: np.ndarray, origin_ned_m: np.ndarray,
-                   in_span: np.ndarray | None = None) -> MultibeamMap:
+                   in_span: np.ndarray | None = None, *, spikes: np.ndarray | None = None) -> MultibeamMap:
     """Cast every valid beam into b, given the motion sampled at the multibeam ping times.
 
     ``heading_rad`` (P,): ψ (rad); ``origin_ned_m`` (P, 2): x_b, north/east m; ``in_span`` (P,)
     bool: pings the motion covers (others are flagged :data:`FLAG_OUTSIDE_SPAN`; their heading and
-    origin values are ignored).
+    origin values are ignored); ``spikes`` (P, B) bool: returns to exclude, flagged
+    :data:`FLAG_SPIKE` (e.g. from :func:`spike_flags`; None: none).
     """
     mb = survey.multibeam
     if mb is None:
@@ -187,10 +218,17 @@ def cast_multibeam(survey: Survey, heading_rad: np.ndarray, origin_ned_m: np.nda
         raise EstimatorError(f"heading_rad {heading_rad.shape} / origin_ned_m {origin_ned_m.shape} must "
                              f"be ({n_ping},) / ({n_ping}, 2): one per multibeam ping")
     in_span = np.ones(n_ping, dtype=bool) if in_span is None else np.asarray(in_span, dtype=bool)
+    if spikes is not None:
+        spikes = np.asarray(spikes, dtype=bool)
+        if spikes.shape != mb.range_m.shape:
+            raise EstimatorError(f"spikes has shape {spikes.shape}: must be {mb.range_m.shape}, the "
+                                 "multibeam (pings, beams) grid")
     offset, pos = beam_vectors_i(survey)
     has_return = np.isfinite(mb.range_m)
     flags = np.where(has_return, FLAG_VALID, FLAG_NO_RETURN).astype(np.int8)
     flags[~in_span] = np.where(has_return[~in_span], FLAG_OUTSIDE_SPAN, FLAG_NO_RETURN)
+    if spikes is not None:
+        flags[spikes & has_return] = FLAG_SPIKE
     ping, beam = np.nonzero(flags == FLAG_VALID)
     off = offset[ping, beam]
     # horizontal: p_b = R(−ψ) (x_v + R_Iv ρ d − x_b); z unchanged (no heave)
@@ -211,11 +249,14 @@ def estimate_span_s(estimate: Any) -> tuple[float, float]:
     return float(knots[0]), float(knots[-1])
 
 
-def map_multibeam(estimate: Any, survey: Survey) -> MultibeamMap:
+def map_multibeam(estimate: Any, survey: Survey, *, screen: SpikeScreen | bool | None = True
+                  ) -> MultibeamMap:
     """Cast the survey's multibeam into b through ``estimate`` (any method: same code).
 
     ``estimate`` needs ``heading_rad(t)``, ``position_ned_m(t)`` and ``position_knots_s``; pings
-    outside its fitted span are flagged, not extrapolated.
+    outside its fitted span are flagged, not extrapolated. ``screen``: range-spike screening
+    (True: the default :class:`~estimator.multibeam_screen.SpikeScreen`; a SpikeScreen; False or
+    None: off); flagged returns are :data:`FLAG_SPIKE` in the map's grid.
     """
     mb = survey.multibeam
     if mb is None:
@@ -227,4 +268,4 @@ def map_multibeam(estimate: Any, survey: Survey) -> MultibeamMap:
     if in_span.any():
         psi[in_span] = estimate.heading_rad(mb.t_s[in_span])
         origin[in_span] = estimate.position_ned_m(mb.t_s[in_span])
-    return cast_multibeam(survey, psi, origin, in_span)
+    return cast_multibeam(survey, psi, origin, in_span, spikes=spike_flags(survey, screen))

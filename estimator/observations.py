@@ -23,8 +23,9 @@ import scipy.sparse as sp
 from scipy.integrate import cumulative_simpson, cumulative_trapezoid
 from scipy.spatial.transform import Slerp
 
+from estimator import dvl_screen
 from estimator.errors import EstimatorError
-from estimator.survey import Survey, check_finite
+from estimator.survey import FLAG_DUPLICATE_TIME, FLAG_SENTINEL, Survey, check_finite
 
 J2 = np.array([[0.0, -1.0], [1.0, 0.0]])
 
@@ -79,6 +80,12 @@ class Observations:
     distance_nav_m: float          # vehicle distance travelled over the whole record (INS), m
     mean_speed_m_s: float          # mean vehicle speed over the ice (DVL), m/s
     ping_interval_s: float         # median DVL ping interval, s
+    # (n−1,) extra 1-σ (m, per axis) of intervals that bridge a DVL dropout (0 elsewhere)
+    bridge_sigma_m: np.ndarray | None = None
+    # what screening flagged, by index into survey.dvl as recorded (kept, not deleted)
+    screening: dict | None = None
+    # (p, 2) external loop-closure detections (t_late_s, t_early_s) from survey.loop_closure, or None
+    loop_closure_t_s: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -90,24 +97,67 @@ class Observations:
         return self.range_ned_ping[self.sel]
 
 
-def build_observations(survey: Survey, interval_s: float) -> Observations:
-    """Select soundings and compute Eqs. 6 and 8 and the ping series Eq. 10 needs."""
-    nav, dvl = survey.nav, survey.dvl
+def _stated_ping_sigma_m_s(dvl, vel_v_m_s: np.ndarray) -> np.ndarray:
+    """The stated per-ping, per-axis DVL velocity σ (m/s) of each ping: f × |u| (noise model "paper"),
+    √(σ_w² + (s |u|)²) ("physical"); 0 when nothing is stated (then the local spread alone sets the
+    outlier threshold)."""
+    speed = np.linalg.norm(vel_v_m_s, axis=1)
+    frac = dvl.displacement_noise_fraction or 0.0
+    white = dvl.velocity_noise_m_s or 0.0
+    scale = dvl.scale_factor_sigma or 0.0
+    if dvl.noise_model == "physical":
+        return np.hypot(white, scale * speed)
+    return np.hypot(frac * speed, white if dvl.noise_model != "paper" else 0.0)
+
+
+_DEFAULT_SCREEN = dvl_screen.ScreenConfig()
+
+
+def build_observations(survey: Survey, interval_s: float,
+                       screen: dvl_screen.ScreenConfig | None = _DEFAULT_SCREEN) -> Observations:
+    """Select soundings and compute Eqs. 6 and 8 and the ping series Eq. 10 needs.
+
+    Flagged DVL pings (sentinels, duplicated times: ``survey.dvl.ping_flags``) are left out. With
+    ``screen`` (default on; None turns it off) velocity outliers are flagged and replaced by the
+    local median in Eq. 10's integral (never soundings), and dropouts are bridged by interpolated
+    pings (:mod:`estimator.dvl_screen`). ``ping_index`` always indexes ``survey.dvl`` as recorded.
+    """
+    nav, raw = survey.nav, survey.dvl
+    dvl, raw_index = raw.clean()
     check_finite("dvl.range_v_m", dvl.range_v_m)
     check_finite("dvl.vel_v_m_s", dvl.vel_v_m_s)
-    ping_index = select_soundings(dvl.t_s, interval_s)
+    t_all, r_all, u_all = dvl.t_s, dvl.range_v_m, dvl.vel_v_m_s
+    outlier = np.zeros(t_all.size, dtype=bool)
+    gaps: list = []
+    real = np.ones(t_all.size, dtype=bool)
+    orig = np.arange(t_all.size)
+    if screen is not None:
+        outlier, med = dvl_screen.flag_velocity_outliers(u_all, _stated_ping_sigma_m_s(dvl, u_all), screen)
+        u_all = np.where(outlier[:, None], med, u_all)
+        t_b, r_b, u_b, synthetic, gaps = dvl_screen.bridge_gaps(t_all, r_all, u_all, screen, nav)
+        if gaps:
+            real = ~synthetic
+            orig = np.full(t_b.size, -1)
+            orig[real] = np.arange(t_all.size)
+            outlier_b = np.zeros(t_b.size, dtype=bool)
+            outlier_b[real] = outlier
+            t_all, r_all, u_all, outlier = t_b, r_b, u_b, outlier_b
+    candidates = np.flatnonzero(real & ~outlier)
+    if candidates.size < 2:
+        raise EstimatorError(f"dvl has {candidates.size} usable pings after screening; at least 2 are needed")
+    ping_index = candidates[select_soundings(t_all[candidates], interval_s)]
     if ping_index.size < 3:
         raise EstimatorError(f"sounding_interval_s = {interval_s!r} selects only {ping_index.size} "
                              "soundings; at least 3 are needed")
     lo, hi = int(ping_index[0]), int(ping_index[-1])
-    t_ping = dvl.t_s[lo:hi + 1]
+    t_ping = t_all[lo:hi + 1]
     sel = ping_index - lo
     # nav at the DVL ping times: linear for position and velocity, Slerp for attitude
     pos_v = np.stack([np.interp(t_ping, nav.t_s, nav.pos_ned_m[:, a]) for a in range(3)], axis=1)
     vel_v = np.stack([np.interp(t_ping, nav.t_s, nav.vel_ned_m_s[:, a]) for a in range(3)], axis=1)
     rot_iv = Slerp(nav.t_s, nav.rotation_iv())(t_ping)
-    r_v = dvl.range_v_m[lo:hi + 1]
-    u_v = dvl.vel_v_m_s[lo:hi + 1]
+    r_v = r_all[lo:hi + 1]
+    u_v = u_all[lo:hi + 1]
     r_ned = rot_iv.apply(r_v)
     u_ned = rot_iv.apply(u_v)
     pos_pt = pos_v[sel] + r_ned[sel]   # Eq. 6
@@ -121,14 +171,31 @@ def build_observations(survey: Survey, interval_s: float) -> Observations:
     s_cum = cumulative_trapezoid(speed, x=t_ping, initial=0.0)
     nav_speed = np.linalg.norm(nav.vel_ned_m_s[:, :2], axis=1)
     duration = float(t_ping[-1] - t_ping[0])
+    t_snd = t_all[ping_index]
+    bridge = np.zeros(ping_index.size - 1)
+    for g0, g1 in gaps:   # an interval spanning a dropout carries the bridge's error (Eq. 10)
+        k = np.flatnonzero((t_snd[:-1] <= g0) & (t_snd[1:] >= g1))
+        if k.size:
+            bridge[k] = np.hypot(bridge[k], dvl_screen.bridge_sigma_m(dvl.t_s, dvl.vel_v_m_s, g1 - g0,
+                                                                               nav, screen))
+    flags = raw.ping_flags
+    screening = {
+        "sentinel_pings": np.flatnonzero(flags & FLAG_SENTINEL).tolist(),
+        "duplicate_time_pings": np.flatnonzero(flags & FLAG_DUPLICATE_TIME).tolist(),
+        "velocity_outlier_pings": raw_index[orig[outlier & real]].tolist(),
+        "bridged_gaps_s": [[float(a), float(b)] for a, b in gaps],
+    }
     return Observations(
-        t_s=dvl.t_s[ping_index].copy(), ping_index=ping_index, sel=sel, pos_ned_m=pos_pt,
+        t_s=t_snd.copy(), ping_index=raw_index[orig[ping_index]], sel=sel, pos_ned_m=pos_pt,
         vel_ned_m_s=vel_pt, vehicle_pos_ned_m=pos_v[sel], vehicle_yaw_rad=yaw, t_ping_s=t_ping,
         neg_u_ned_ping=-u_ned[:, :2], range_ned_ping=r_ned[:, :2], literal_h=literal_h,
         distance_ice_m=np.diff(s_cum[sel]),
         distance_nav_m=float(np.trapezoid(nav_speed, nav.t_s)),
         mean_speed_m_s=float(s_cum[-1] / duration) if duration > 0 else 0.0,
         ping_interval_s=float(np.median(np.diff(dvl.t_s))),
+        bridge_sigma_m=bridge, screening=screening,
+        loop_closure_t_s=None if getattr(survey, "loop_closure", None) is None else np.column_stack(
+            [survey.loop_closure.t_late_s, survey.loop_closure.t_early_s]),
     )
 
 

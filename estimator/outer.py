@@ -71,6 +71,16 @@ class HeadingSearch:
         self._cache = {"key": key, "sol": sol, "state": state}
         return sol, state
 
+    def evaluate_heading(self, psi_ping_rad: np.ndarray, rate_ping_rad_s: np.ndarray) -> inner.InnerSolution:
+        """The inner solution (Eq. 17) under a heading given at every ping (m,), rad and rad/s,
+        rather than through the heading spline: a heading known from elsewhere (an iceberg-mounted
+        compass, or the truth for an accuracy floor)."""
+        disp, _ = displacements(self.obs, psi_ping_rad, rate_ping_rad_s, self.eq10,       # Eq. 10
+                                integrator=self.integrator)
+        sel = self.obs.sel
+        self.inner_solves += 1
+        return inner.solve(self.problem, psi_ping_rad[sel], rate_ping_rad_s[sel], disp)  # Eq. 17
+
     def residual(self, c_free: np.ndarray) -> np.ndarray:
         return self.evaluate(c_free)[0].residual                                  # Eq. 18
 
@@ -80,6 +90,14 @@ class HeadingSearch:
         jac = inner.heading_jacobian(self.problem, sol, psi, rate, self.basis_ping[sel],
                                      self.dbasis_ping[sel], ddisp)
         return jac[:, 1:]
+
+    def jacobian_and_dtheta(self, c_free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The VP Jacobian (rows, N_ψ − 1) and ∂θ*/∂c (unknowns, N_ψ − 1) over the free control points."""
+        sol, (psi, rate, ddisp) = self.evaluate(c_free)
+        sel = self.obs.sel
+        jac, dtheta = inner.heading_jacobian(self.problem, sol, psi, rate, self.basis_ping[sel],
+                                             self.dbasis_ping[sel], ddisp, return_dtheta=True)
+        return jac[:, 1:], dtheta[:, 1:]
 
     def cost(self, c_free: np.ndarray) -> float:
         r = self.residual(c_free)

@@ -6,6 +6,9 @@
    DVL soundings sit at ``p_b + R_bI R_Iv r``.
 2. The multibeam is cast into b under that motion (:func:`estimator.mapping.cast_multibeam`, with
    ``ψ = ω (t − t_1)`` and the origin ``x_b = x_v − R_Ib p_b`` that reproduces the DVL track).
+   Range spikes are screened out first (``IcpPairsConfig.spike_screen``,
+   :mod:`estimator.multibeam_screen`; ``None`` turns it off); the count is reported as
+   ``diagnostics["icp_spike_beams"]``.
 3. The late swath (the overlap at the end: from the late sounding that passes closest to the
    start of the track) is aligned onto the early swath (the start of the loop, near the late
    pass) by point-to-plane ICP in yaw + horizontal translation (:func:`estimator.icp.icp_2d`).
@@ -54,7 +57,8 @@ from estimator.loop_closure import (
     pairs_on_track,
     register_pair_source,
 )
-from estimator.mapping import MultibeamMap, cast_multibeam, nav_at
+from estimator.mapping import MultibeamMap, cast_multibeam, nav_at, spike_flags
+from estimator.multibeam_screen import SpikeScreen
 from estimator.observations import Observations, perp, rotate
 from estimator.survey import Survey
 
@@ -77,6 +81,8 @@ class IcpPairsConfig:
     local_gate_m: float = 2.0
     local_max_source_points: int = 5000
     local_max_shift_m: float = 3.0
+    # range-spike screening of the multibeam before casting (None: off)
+    spike_screen: SpikeScreen | None = field(default_factory=SpikeScreen)
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,6 +100,7 @@ class IcpPairsReport:
     late_sounding_k: np.ndarray                   # the overlap's late soundings
     aligned_late_b_m: np.ndarray | None = None    # their aligned positions (track frame), m
     n_local_refined: int = 0                      # local alignment windows accepted
+    n_spike_beams: int = 0                        # multibeam returns excluded as range spikes
 
     def diagnostics(self) -> dict[str, Any]:
         out: dict[str, Any] = {"icp_failed": self.failed, "icp_fallback": self.fallback,
@@ -101,7 +108,8 @@ class IcpPairsReport:
                                "icp_early_points": self.n_early_points,
                                "icp_late_points": self.n_late_points,
                                "icp_local_windows_ok": self.n_local_refined,
-                               "icp_late_soundings": int(self.late_sounding_k.size)}
+                               "icp_late_soundings": int(self.late_sounding_k.size),
+                               "icp_spike_beams": self.n_spike_beams}
         if self.icp is not None:
             out.update(self.icp.summary())
         return out
@@ -119,9 +127,10 @@ def vehicle_track_b(obs: Observations, rate_rad_s: float) -> np.ndarray:
     return cumulative_simpson(q, x=obs.t_ping_s, axis=0, initial=0.0)
 
 
-def map_under_track(survey: Survey, obs: Observations, rate_rad_s: float) -> MultibeamMap:
+def map_under_track(survey: Survey, obs: Observations, rate_rad_s: float,
+                    screen: SpikeScreen | bool | None = True) -> MultibeamMap:
     """The multibeam cast into b under the constant-rate DVL track (pings outside the sounding
-    span are flagged)."""
+    span are flagged; with ``screen``, range spikes are flagged and excluded)."""
     mb = survey.multibeam
     if mb is None:
         raise EstimatorError("pair_source 'icp' needs a multibeam record; the survey has none")
@@ -133,7 +142,7 @@ def map_under_track(survey: Survey, obs: Observations, rate_rad_s: float) -> Mul
     psi = rate_rad_s * (tc - obs.t_ping_s[0])
     x_v, _ = nav_at(survey, tc)
     origin = x_v[:, :2] - rotate(psi, p_b)  # x_b = x_v − R_Ib p_b
-    return cast_multibeam(survey, psi, origin, in_span)
+    return cast_multibeam(survey, psi, origin, in_span, spikes=spike_flags(survey, screen))
 
 
 def _subsample(n: int, m: int) -> np.ndarray:
@@ -181,7 +190,7 @@ def icp_loop_pairs(survey: Survey, obs: Observations, config: FitConfig,
             f"within {config.loop_pair_distance_m + config.loop_cap_m} m of the early track under the "
             f"best constant rate {rate:.3e} rad/s (does the survey overlap its start?)")
     warnings: list[str] = []
-    mbmap = map_under_track(survey, obs, rate)
+    mbmap = map_under_track(survey, obs, rate, settings.spike_screen)
     t_ping = mbmap.t_s[mbmap.ping_index]
     t_late0 = float(obs.t_s[overlap[0]])
     t_early1 = float(obs.t_s[early[-1]])
@@ -242,7 +251,8 @@ def icp_loop_pairs(survey: Survey, obs: Observations, config: FitConfig,
     return IcpPairsReport(pairs=loop, icp=icp, track_rate_rad_s=rate, failed=failed, fallback=failed,
                           warnings=tuple(warnings), n_early_points=int(tgt.shape[0]),
                           n_late_points=int(src.shape[0]), late_sounding_k=overlap,
-                          aligned_late_b_m=aligned, n_local_refined=n_local)
+                          aligned_late_b_m=aligned, n_local_refined=n_local,
+                          n_spike_beams=mbmap.n_spikes)
 
 
 def _refine_locally(settings: IcpPairsConfig, global_icp: IcpResult, src: np.ndarray, t_src: np.ndarray,

@@ -4,7 +4,8 @@
 Frames and units (see METHOD.md):
 - ``I``: local-level NED (north, east, down), metres, origin at the deployment GPS fix.
 - ``v``: vehicle body frame FRD (forward, starboard, down).
-- time ``t_s``: seconds since the start of the mission, strictly increasing per sensor.
+- time ``t_s``: seconds since the start of the mission, strictly increasing per sensor (the DVL
+  alone may repeat a time: a logged duplicate, flagged, see below).
 - attitude: ``rpy_rad`` = (roll, pitch, yaw) of ``v`` in ``I``, intrinsic Z-Y-X (yaw first),
   radians, so ``R_Iv = Rz(yaw) Ry(pitch) Rx(roll)``.
 
@@ -19,17 +20,31 @@ On disk (NetCDF-4, one group per sensor; see the README's "Bring your own data")
                         range_noise_m, scale_factor_sigma, noise_block_s  (stated sensor noise)
     /multibeam   dims (ping, beam)  t_s, beam_angle_rad, range_m (NaN = no return)
                  attrs: range_noise_m
+    /loop_closure  dims (pair)      t_late_s, t_early_s   (optional group)
+                 attrs: source (who found the pairs, e.g. "icesim-truth", "place-recognition")
 
 ``range_v_m`` is the DVL's range vector from the vehicle to the ensonified point on the ice, in
 ``v``. ``vel_v_m_s`` is the velocity of that point of ice relative to the vehicle, expressed in
 ``v`` (so that the point's inertial velocity is ``vel_ned + R_Iv vel_v``, Eq. 8). A multibeam
 beam ``k`` points along ``(0, cos a_k, sin a_k)`` in ``v``: ``a`` is measured in the y–z plane from
 starboard (+y) towards down (+z).
+
+DVL pings as logged (``DvlRecord``): a ping whose range or velocity holds an RDI no-data value
+(:data:`DVL_SENTINELS`: −32768.0, or −32.768 after a mm/s → m/s scaling) in any component, and a
+ping whose time equals the previous ping's (a logged duplicate; the later copy), are not errors:
+they are flagged in ``DvlRecord.ping_flags`` (:data:`FLAG_SENTINEL`, :data:`FLAG_DUPLICATE_TIME`),
+computed from the data on construction (so not stored on disk). ``DvlRecord.clean()`` drops them.
+NaN/inf and decreasing times remain errors. The nav record admits no sentinels.
+
+A loop-closure record (``LoopClosureRecord``, optional) is an external place-recognition result:
+pairs of times (t_late_s, t_early_s) at which the DVL saw the same ice, late pass and early pass.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +56,14 @@ from estimator.errors import SurveyError
 FORMAT_NAME = "iceberg-auv-survey"
 FORMAT_VERSION = "1"
 
+DVL_SENTINELS: tuple[float, ...] = (-32768.0, -32.768)
+"""RDI no-data values: −32768 (raw, also used by other vendors) and −32.768 (after mm/s → m/s)."""
+
+FLAG_SENTINEL = 1
+"""``DvlRecord.ping_flags`` bit: a component of range_v_m or vel_v_m_s is a :data:`DVL_SENTINELS`."""
+FLAG_DUPLICATE_TIME = 2
+"""``DvlRecord.ping_flags`` bit: the ping's time equals the previous ping's (the later copy)."""
+
 
 def check_finite(name: str, array: np.ndarray) -> None:
     """Raise SurveyError naming the first non-finite element of ``array``."""
@@ -50,19 +73,36 @@ def check_finite(name: str, array: np.ndarray) -> None:
         raise SurveyError(f"{name}[{', '.join(map(str, index))}] = {array[index].item()!r} is not finite")
 
 
-def check_time(name: str, t: np.ndarray) -> None:
-    """Raise SurveyError unless ``t`` is 1-D, finite and strictly increasing."""
+def check_time(name: str, t: np.ndarray, *, allow_equal: bool = False) -> None:
+    """Raise SurveyError unless ``t`` is 1-D, finite and strictly increasing (non-decreasing if
+    ``allow_equal``)."""
     if t.ndim != 1:
         raise SurveyError(f"{name} must be 1-D, has shape {t.shape}")
     check_finite(name, t)
     step = np.diff(t)
-    if (step <= 0).any():
-        i = int(np.argmax(step <= 0)) + 1
+    bad = step < 0 if allow_equal else step <= 0
+    if bad.any():
+        i = int(np.argmax(bad)) + 1
         what = "duplicate" if step[i - 1] == 0 else "unsorted"
+        rule = "non-decreasing" if allow_equal else "strictly increasing"
         raise SurveyError(
             f"{name}[{i}] = {t[i].item()!r} is {what}: previous {name}[{i - 1}] = {t[i - 1].item()!r} "
-            "(times must be strictly increasing)"
+            f"(times must be {rule})"
         )
+
+
+def sentinel_mask(array: np.ndarray) -> np.ndarray:
+    """Boolean mask of the elements of ``array`` equal to one of :data:`DVL_SENTINELS`."""
+    return np.isin(array, np.asarray(DVL_SENTINELS, dtype=array.dtype))
+
+
+def check_no_sentinel(name: str, array: np.ndarray) -> None:
+    """Raise SurveyError naming the first element of ``array`` that is a no-data sentinel."""
+    bad = sentinel_mask(array)
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise SurveyError(f"{name}[{', '.join(map(str, index))}] = {array[index].item()!r} is a no-data "
+                          f"sentinel {DVL_SENTINELS}; the nav record must hold real values only")
 
 
 def check_shape(name: str, array: np.ndarray, shape: tuple[int | None, ...]) -> None:
@@ -73,8 +113,26 @@ def check_shape(name: str, array: np.ndarray, shape: tuple[int | None, ...]) -> 
         raise SurveyError(f"{name} has shape {array.shape}, expected {want}")
 
 
-def _f64(x: Any) -> np.ndarray:
-    return np.asarray(x, dtype=np.float64)
+def _f64(name: str, x: Any) -> np.ndarray:
+    """``x`` as a float64 array; SurveyError naming ``name`` if it is not real numbers."""
+    if np.iscomplexobj(x):
+        raise SurveyError(f"{name} is complex; a real number type is expected")
+    try:
+        return np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise SurveyError(f"{name} cannot be converted to float64 ({exc})") from exc
+
+
+def check_scalar(name: str, value: Any, *, positive: bool = False) -> None:
+    """Raise SurveyError unless ``value`` (a stated σ or fraction) is None or a real, finite number
+    >= 0 (> 0 if ``positive``). Booleans, strings and arrays are rejected."""
+    if value is None:
+        return
+    rule = "> 0" if positive else ">= 0"
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.integer | np.floating):
+        raise SurveyError(f"{name} = {value!r} must be a finite number {rule}, not a {type(value).__name__}")
+    if not np.isfinite(value) or value < 0 or (positive and value == 0):
+        raise SurveyError(f"{name} = {value!r} must be a finite number {rule}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,9 +150,9 @@ class NavRecord:
 
     def __post_init__(self) -> None:
         for name in ("t_s", "pos_ned_m", "vel_ned_m_s", "rpy_rad", "gps_t_s", "gps_pos_ned_m"):
-            object.__setattr__(self, name, _f64(getattr(self, name)))
+            object.__setattr__(self, name, _f64(f"nav.{name}", getattr(self, name)))
         if self.pos_raw_ned_m is not None:
-            object.__setattr__(self, "pos_raw_ned_m", _f64(self.pos_raw_ned_m))
+            object.__setattr__(self, "pos_raw_ned_m", _f64("nav.pos_raw_ned_m", self.pos_raw_ned_m))
         check_time("nav.t_s", self.t_s)
         n = self.t_s.size
         if n < 2:
@@ -104,9 +162,15 @@ class NavRecord:
             if value is not None:
                 check_shape(f"nav.{name}", value, (n, 3))
                 check_finite(f"nav.{name}", value)
+        check_time("nav.gps_t_s", self.gps_t_s)
         check_shape("nav.gps_pos_ned_m", self.gps_pos_ned_m, (self.gps_t_s.size, 3))
-        check_finite("nav.gps_t_s", self.gps_t_s)
         check_finite("nav.gps_pos_ned_m", self.gps_pos_ned_m)
+        check_scalar("nav.drift_fraction", self.drift_fraction)
+        for name in ("t_s", "pos_ned_m", "vel_ned_m_s", "rpy_rad", "pos_raw_ned_m", "gps_t_s",
+                     "gps_pos_ned_m"):
+            value = getattr(self, name)
+            if value is not None:
+                check_no_sentinel(f"nav.{name}", value)
 
     def rotation_iv(self) -> Rotation:
         """R_Iv at the nav samples (v → I)."""
@@ -115,7 +179,16 @@ class NavRecord:
 
 @dataclass(frozen=True, eq=False)
 class DvlRecord:
-    """DVL pings: range vector to the ice and velocity of the ice relative to the vehicle, in v."""
+    """DVL pings as logged: range vector to the ice and velocity of the ice relative to the
+    vehicle, in v (m, m/s); times in s since the mission start, non-decreasing.
+
+    ``ping_flags`` (uint8, one per logged ping, computed on construction) marks the pings that
+    carry no usable measurement: :data:`FLAG_SENTINEL` (an RDI no-data value, :data:`DVL_SENTINELS`,
+    in any component of range_v_m or vel_v_m_s) and :data:`FLAG_DUPLICATE_TIME` (the same time
+    as the previous ping; the later copy is flagged). ``valid`` is ``ping_flags == 0``;
+    :meth:`clean` keeps only those. NaN/inf anywhere, and a decreasing time, raise SurveyError,
+    as does a record with fewer than 2 valid pings.
+    """
 
     t_s: np.ndarray
     range_v_m: np.ndarray
@@ -126,21 +199,46 @@ class DvlRecord:
     range_noise_m: float | None = None
     scale_factor_sigma: float | None = None
     noise_block_s: float | None = None
+    ping_flags: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         for name in ("t_s", "range_v_m", "vel_v_m_s"):
-            object.__setattr__(self, name, _f64(getattr(self, name)))
-        check_time("dvl.t_s", self.t_s)
+            object.__setattr__(self, name, _f64(f"dvl.{name}", getattr(self, name)))
+        check_time("dvl.t_s", self.t_s, allow_equal=True)
         n = self.t_s.size
         check_shape("dvl.range_v_m", self.range_v_m, (n, 3))
         check_shape("dvl.vel_v_m_s", self.vel_v_m_s, (n, 3))
         check_finite("dvl.range_v_m", self.range_v_m)
         check_finite("dvl.vel_v_m_s", self.vel_v_m_s)
+        if not isinstance(self.noise_model, str):
+            raise SurveyError(f"dvl.noise_model = {self.noise_model!r} must be a string")
         for name in ("displacement_noise_fraction", "velocity_noise_m_s", "range_noise_m",
                      "scale_factor_sigma", "noise_block_s"):
-            value = getattr(self, name)
-            if value is not None and not (np.isfinite(value) and value >= 0):
-                raise SurveyError(f"dvl.{name} = {value!r} must be a finite number >= 0")
+            check_scalar(f"dvl.{name}", getattr(self, name))
+        flags = np.zeros(n, dtype=np.uint8)
+        sentinel = sentinel_mask(self.range_v_m).any(axis=1) | sentinel_mask(self.vel_v_m_s).any(axis=1)
+        flags[sentinel] |= FLAG_SENTINEL
+        flags[1:][np.diff(self.t_s) == 0] |= FLAG_DUPLICATE_TIME
+        flags.setflags(write=False)
+        object.__setattr__(self, "ping_flags", flags)
+        n_valid = int(np.count_nonzero(flags == 0))
+        if n_valid < 2:
+            raise SurveyError(
+                f"dvl has {n_valid} valid pings of {n} (sentinel: {int(sentinel.sum())}, duplicate time: "
+                f"{int(np.count_nonzero(flags & FLAG_DUPLICATE_TIME))}); at least 2 are needed")
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Boolean mask of the pings with no flag (a real measurement at a new time)."""
+        return self.ping_flags == 0
+
+    def clean(self) -> tuple[DvlRecord, np.ndarray]:
+        """The record of the valid pings only (strictly increasing times), and their indices
+        into this record (int64), so that ``clean.t_s == self.t_s[index]``."""
+        index = np.flatnonzero(self.valid).astype(np.int64)
+        rec = replace(self, t_s=self.t_s[index], range_v_m=self.range_v_m[index],
+                      vel_v_m_s=self.vel_v_m_s[index])
+        return rec, index
 
     def stated_sigmas(self) -> dict[str, float | str | None]:
         return {name: getattr(self, name) for name in (
@@ -159,10 +257,16 @@ class MultibeamRecord:
 
     def __post_init__(self) -> None:
         for name in ("t_s", "beam_angle_rad", "range_m"):
-            object.__setattr__(self, name, _f64(getattr(self, name)))
+            object.__setattr__(self, name, _f64(f"multibeam.{name}", getattr(self, name)))
         check_time("multibeam.t_s", self.t_s)
         check_shape("multibeam.beam_angle_rad", self.beam_angle_rad, (None,))
         check_finite("multibeam.beam_angle_rad", self.beam_angle_rad)
+        outside = np.abs(self.beam_angle_rad) > np.pi
+        if outside.any():
+            k = int(np.argmax(outside))
+            raise SurveyError(f"multibeam.beam_angle_rad[{k}] = {self.beam_angle_rad[k].item()!r} lies "
+                              "outside [-pi, pi] rad")
+        check_scalar("multibeam.range_noise_m", self.range_noise_m)
         check_shape("multibeam.range_m", self.range_m, (self.t_s.size, self.beam_angle_rad.size))
         if np.isinf(self.range_m).any() or (self.range_m <= 0).any():
             bad = np.isinf(self.range_m) | (self.range_m <= 0)
@@ -179,13 +283,61 @@ class MultibeamRecord:
 
 
 @dataclass(frozen=True, eq=False)
+class LoopClosureRecord:
+    """External loop closures (e.g. from a place-recognition front end): pair i says that the DVL
+    ensonified the same ice at ``t_late_s[i]`` (late pass) as at ``t_early_s[i]`` (early pass).
+    Times in s since the mission start, on the survey's clock; ``t_early_s`` may fall between pings.
+    ``source`` names who found the pairs. Pairs may be wrong (the estimator must be robust)."""
+
+    t_late_s: np.ndarray
+    t_early_s: np.ndarray
+    source: str = "unknown"
+
+    def __post_init__(self) -> None:
+        for name in ("t_late_s", "t_early_s"):
+            object.__setattr__(self, name, _f64(f"loop_closure.{name}", getattr(self, name)))
+            value = getattr(self, name)
+            if value.ndim != 1:
+                raise SurveyError(f"loop_closure.{name} must be 1-D, has shape {value.shape}")
+            check_finite(f"loop_closure.{name}", value)
+        if self.t_early_s.size != self.t_late_s.size:
+            raise SurveyError(f"loop_closure.t_early_s has {self.t_early_s.size} pairs, "
+                              f"loop_closure.t_late_s has {self.t_late_s.size}; they must match")
+        bad = ~(self.t_late_s > self.t_early_s)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise SurveyError(f"loop_closure.t_late_s[{i}] = {self.t_late_s[i].item()!r} must be later than "
+                              f"loop_closure.t_early_s[{i}] = {self.t_early_s[i].item()!r}")
+        if not isinstance(self.source, str):
+            raise SurveyError(f"loop_closure.source = {self.source!r} must be a string")
+
+    @property
+    def size(self) -> int:
+        return int(self.t_late_s.size)
+
+    def check_span(self, t_lo: float, t_hi: float, what: str = "the DVL record") -> None:
+        """Raise SurveyError naming the first pair time outside ``[t_lo, t_hi]``."""
+        for name in ("t_late_s", "t_early_s"):
+            value = getattr(self, name)
+            bad = (value < t_lo) | (value > t_hi)
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise SurveyError(f"loop_closure.{name}[{i}] = {value[i].item()!r} lies outside {what} "
+                                  f"[{t_lo!r}, {t_hi!r}] s")
+
+
+@dataclass(frozen=True, eq=False)
 class Survey:
-    """Everything the vehicle recorded. The estimator sees only this."""
+    """Everything the vehicle recorded. The estimator sees only this.
+
+    ``loop_closure`` (optional) holds external loop-closure pairs; their times must lie within
+    the DVL record's span (first to last logged ping)."""
 
     nav: NavRecord
     dvl: DvlRecord
     multibeam: MultibeamRecord | None = None
     attrs: dict[str, Any] = field(default_factory=dict)
+    loop_closure: LoopClosureRecord | None = None
 
     def __post_init__(self) -> None:
         if self.dvl.t_s[0] < self.nav.t_s[0] or self.dvl.t_s[-1] > self.nav.t_s[-1]:
@@ -193,6 +345,11 @@ class Survey:
                 f"dvl.t_s spans [{self.dvl.t_s[0]:.6g}, {self.dvl.t_s[-1]:.6g}] s, outside the nav "
                 f"record [{self.nav.t_s[0]:.6g}, {self.nav.t_s[-1]:.6g}] s"
             )
+        if self.loop_closure is not None:
+            if not isinstance(self.loop_closure, LoopClosureRecord):
+                raise SurveyError(f"survey.loop_closure = {self.loop_closure!r} must be a LoopClosureRecord")
+            self.loop_closure.check_span(float(self.dvl.t_s[0]), float(self.dvl.t_s[-1]),
+                                         "the DVL record dvl.t_s")
 
 
 # ---- NetCDF ------------------------------------------------------------------------------------
@@ -219,6 +376,10 @@ _VARS: dict[str, dict[str, tuple[tuple[str, ...], str, str]]] = {
         "beam_angle_rad": (("beam",), "rad", "beam angle in the vehicle y-z plane from +y to +z"),
         "range_m": (("ping", "beam"), "m", "slant range along the beam; NaN = no return"),
     },
+    "loop_closure": {
+        "t_late_s": (("pair",), "s", "time of the late-pass DVL ping of a loop-closure pair"),
+        "t_early_s": (("pair",), "s", "time on the early pass at which the DVL saw the same ice"),
+    },
 }
 
 _ATTRS = {
@@ -226,9 +387,12 @@ _ATTRS = {
     "dvl": ("noise_model", "displacement_noise_fraction", "velocity_noise_m_s", "range_noise_m",
             "scale_factor_sigma", "noise_block_s"),
     "multibeam": ("range_noise_m",),
+    "loop_closure": ("source",),
 }
 
-_RECORDS = {"nav": NavRecord, "dvl": DvlRecord, "multibeam": MultibeamRecord}
+_RECORDS = {"nav": NavRecord, "dvl": DvlRecord, "multibeam": MultibeamRecord,
+            "loop_closure": LoopClosureRecord}
+_OPTIONAL_GROUPS = ("multibeam", "loop_closure")
 
 
 def _group_dataset(group: str, record: Any):
@@ -250,7 +414,8 @@ def _group_dataset(group: str, record: Any):
 
 
 def to_netcdf_tree(survey: Survey):
-    """The survey as an ``xarray.DataTree`` with groups nav, dvl and multibeam."""
+    """The survey as an ``xarray.DataTree`` with groups nav, dvl, multibeam and loop_closure (the
+    last two when present)."""
     import xarray as xr
 
     root_attrs = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
@@ -260,6 +425,8 @@ def to_netcdf_tree(survey: Survey):
             "/dvl": _group_dataset("dvl", survey.dvl)}
     if survey.multibeam is not None:
         tree["/multibeam"] = _group_dataset("multibeam", survey.multibeam)
+    if survey.loop_closure is not None:
+        tree["/loop_closure"] = _group_dataset("loop_closure", survey.loop_closure)
     return xr.DataTree.from_dict(tree)
 
 
@@ -273,48 +440,223 @@ def write_survey(survey: Survey, path: str | Path) -> Path:
 def read_survey(path: str | Path) -> Survey:
     """Read a survey written by :func:`write_survey` (or converted to the same layout).
 
-    Raises :class:`SurveyError` for a missing file, a file that is not NetCDF-4/HDF5, a missing
-    group or variable, and any content that fails the records' validation.
+    Every problem raises :class:`SurveyError`, whose message names the file, the group or variable
+    (``dvl.range_v_m``), and where it applies the index and the value. Rejected: a missing file;
+    a file that is not NetCDF-4/HDF5 or is damaged (truncated, corrupted); a foreign layout (root
+    attribute ``format`` missing or not ``"iceberg-auv-survey"``, ``format_version`` missing or
+    not ``"1"``); a missing group or required variable; a variable of the wrong number of
+    dimensions, of a non-real data type (strings, complex, compound; integers are converted to
+    float64), with ``units`` other than the documented ones (an absent ``units`` is accepted),
+    or declaring more data than the file can hold; a group attribute of the wrong type or value;
+    and any content that fails the records' own validation (NaN/inf, sentinels in the nav,
+    unsorted or duplicate times, shapes, fewer than 2 valid DVL pings, bad loop-closure pairs).
+    Values equal to a variable's ``_FillValue`` or ``missing_value`` read as NaN, and
+    ``scale_factor``/``add_offset`` are applied (CF packing).
     """
-    import xarray as xr
+    path = Path(path)
+    where = f"survey file {str(path)!r}"
+    with open_netcdf(path, "survey file") as ds:
+        try:
+            return _survey_from_netcdf(ds, path.stat().st_size)
+        except SurveyError as exc:
+            raise SurveyError(f"{where}: {exc}") from exc
+        except Exception as exc:  # a bug or an exotic failure: still the declared error class
+            raise SurveyError(f"{where}: cannot be read ({type(exc).__name__}: {exc})") from exc
+
+
+# ---- NetCDF reading helpers (shared with icesim.survey.read_truth) -----------------------------
+_UNIT_SPELLINGS: dict[str, frozenset[str]] = {
+    "m": frozenset({"m", "meter", "meters", "metre", "metres"}),
+    "s": frozenset({"s", "sec", "second", "seconds"}),
+    "m s-1": frozenset({"m s-1", "m/s", "m s^-1", "m.s-1", "m s**-1"}),
+    "rad s-1": frozenset({"rad s-1", "rad/s", "rad s^-1", "rad.s-1"}),
+    "rad": frozenset({"rad", "radian", "radians"}),
+}
+"""Accepted spellings of the units in the layout; any other spelling (e.g. "mm", "deg") is an error."""
+
+_MAX_PACKING_RATIO = 1100
+"""Upper bound on the ratio of a compressed variable's data to the file size (deflate's limit is
+~1032:1). A variable declaring more (a damaged dimension) is rejected before anything is read."""
+
+
+@contextmanager
+def open_netcdf(path: str | Path, what: str = "survey file") -> Iterator[Any]:
+    """Open ``path`` read-only as a ``netCDF4.Dataset`` and close it on leaving, whatever happens.
+    SurveyError (naming ``what`` and the path) if it does not exist or cannot be opened."""
+    import netCDF4
 
     path = Path(path)
+    where = f"{what} {str(path)!r}"
     if not path.is_file():
-        raise SurveyError(f"survey file {str(path)!r} does not exist")
+        raise SurveyError(f"{where} does not exist")
     try:
-        tree = xr.open_datatree(path, engine="netcdf4")
-    except Exception as exc:  # h5py / h5netcdf raise many types for damaged files
-        raise SurveyError(f"survey file {str(path)!r} is not a readable NetCDF-4 file: {exc}") from exc
-    with tree:
-        root = dict(tree.attrs)
-        if root.get("format") != FORMAT_NAME:
-            raise SurveyError(
-                f"survey file {str(path)!r}: root attribute format = {root.get('format')!r}, "
-                f"expected {FORMAT_NAME!r}"
-            )
-        records: dict[str, Any] = {}
-        for group, cls in _RECORDS.items():
-            if group not in tree.children:
-                if group == "multibeam":
-                    records[group] = None
+        ds = netCDF4.Dataset(path, "r")
+    except Exception as exc:  # netCDF-C/HDF5 report damaged or foreign files as OSError, others
+        raise SurveyError(f"{where} is not a readable NetCDF-4 file ({type(exc).__name__}: {exc})") from exc
+    try:
+        yield ds
+    except BaseException:
+        with suppress(Exception):
+            ds.close()
+        raise
+    else:
+        try:
+            ds.close()
+        except Exception as exc:
+            raise SurveyError(f"{where} could not be closed ({type(exc).__name__}: {exc})") from exc
+
+
+@contextmanager
+def _reading(what: str) -> Iterator[None]:
+    """Let SurveyError through; turn any other exception into a SurveyError about ``what``."""
+    try:
+        yield
+    except SurveyError:
+        raise
+    except Exception as exc:
+        raise SurveyError(f"{what} cannot be read ({type(exc).__name__}: {exc})") from exc
+
+
+def attr_value(value: Any) -> Any:
+    """A NetCDF attribute as a Python value: numpy scalars and 1-element arrays become Python
+    scalars, longer arrays stay arrays, strings stay strings."""
+    if isinstance(value, np.ndarray):
+        return value.reshape(()).item() if value.size == 1 else value
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def read_attrs(obj: Any, what: str) -> dict[str, Any]:
+    """All attributes of a netCDF4 Dataset/Group/Variable, via :func:`attr_value`."""
+    with _reading(f"{what} attributes"):
+        return {str(name): attr_value(obj.getncattr(name)) for name in obj.ncattrs()}
+
+
+def check_units(label: str, units: Any, expected: str) -> None:
+    """Raise SurveyError unless ``units`` is None (absent) or a spelling of ``expected``."""
+    if units is None:
+        return
+    if not isinstance(units, str):
+        raise SurveyError(f"{label} has units = {units!r} ({type(units).__name__}); expected the string "
+                          f"{expected!r}")
+    if units.strip() not in _UNIT_SPELLINGS.get(expected, frozenset({expected})):
+        raise SurveyError(f"{label} has units {units!r}, expected {expected!r}")
+
+
+def read_variable(var: Any, label: str, *, ndim: int, units: str | None, file_size: int,
+                  as_float: bool = True) -> np.ndarray:
+    """Read a numeric netCDF4 variable with checks, naming it ``label`` in every error.
+
+    Checks the data type (real: float or integer), the number of dimensions and the ``units``
+    (against ``units`` unless it is None), and that the declared size fits the file, before
+    reading. CF decoding: ``_FillValue``/``missing_value`` → NaN and ``scale_factor``/``add_offset``
+    (both imply float64). ``as_float`` converts to float64; otherwise the stored dtype is kept.
+    """
+    with _reading(label):
+        dtype = var.dtype
+        if not isinstance(dtype, np.dtype) or dtype.kind not in "fiu":
+            name = getattr(dtype, "__name__", None) or str(getattr(var, "datatype", dtype))
+            raise SurveyError(f"{label} has data type {name}; a real number type (float or integer) "
+                              "is expected")
+        if var.ndim != ndim:
+            raise SurveyError(f"{label} has {var.ndim} dimension(s) {tuple(var.dimensions)}, shape "
+                              f"{tuple(var.shape)}; expected {ndim}")
+        attrs = read_attrs(var, label)
+        if units is not None:
+            check_units(label, attrs.get("units"), units)
+        filters = var.filters() or {}
+        packed = any(filters.get(k) for k in ("zlib", "szip", "zstd", "bzip2", "blosc"))
+        stored = int(np.prod(var.shape, dtype=np.float64)) * dtype.itemsize
+        limit = file_size * (_MAX_PACKING_RATIO if packed else 1) + 4096
+        if stored > limit:
+            raise SurveyError(f"{label} declares shape {tuple(var.shape)} ({stored} bytes), more than a file "
+                              f"of {file_size} bytes can hold; the file is damaged")
+        var.set_auto_maskandscale(False)
+        raw = np.asarray(var[...])
+        if raw.dtype.kind not in "fiu":
+            raise SurveyError(f"{label} read as data type {raw.dtype}; a real number type is expected")
+        missing = np.zeros(raw.shape, dtype=bool)
+        for key in ("_FillValue", "missing_value"):
+            if key in attrs:
+                fill = np.asarray(attrs[key])
+                if fill.dtype.kind not in "fiu":
+                    raise SurveyError(f"{label} has {key} = {attrs[key]!r}; a number is expected")
+                missing |= np.isin(raw, fill.ravel())
+        scale, offset = attrs.get("scale_factor"), attrs.get("add_offset")
+        for key, value in (("scale_factor", scale), ("add_offset", offset)):
+            if value is not None and (isinstance(value, bool | str | np.ndarray)
+                                      or not np.isfinite(value)):
+                raise SurveyError(f"{label} has {key} = {value!r}; a finite number is expected")
+        if not (as_float or missing.any() or scale is not None or offset is not None):
+            return np.array(raw)
+        data = np.array(raw, dtype=np.float64)
+        if scale is not None:
+            data *= scale
+        if offset is not None:
+            data += offset
+        data[missing] = np.nan
+        return data
+
+
+def check_format(ds: Any, name: str, version: str | None) -> dict[str, Any]:
+    """The root attributes, after checking ``format == name`` and (unless ``version`` is None)
+    ``format_version == version`` (an integer or a string of digits)."""
+    root = read_attrs(ds, "root")
+    fmt = root.get("format")
+    if fmt != name:
+        what = "no root attribute 'format'" if "format" not in root else f"root attribute format = {fmt!r}"
+        raise SurveyError(f"{what}; expected {name!r} (not a file of this layout)")
+    if version is not None:
+        got = root.get("format_version")
+        if "format_version" not in root:
+            raise SurveyError(f"no root attribute 'format_version'; expected {version!r}")
+        integer = isinstance(got, str | int | np.integer) and not isinstance(got, bool)
+        text = str(got).strip() if integer else ""
+        if not (text.isascii() and text.isdigit()):
+            raise SurveyError(f"root attribute format_version = {got!r} is not a version number; "
+                              f"expected {version!r}")
+        if int(text) > int(version):
+            raise SurveyError(f"root attribute format_version = {got!r} is newer than this reader, which "
+                              f"reads format_version {version!r}; upgrade the package")
+        if int(text) != int(version):
+            raise SurveyError(f"root attribute format_version = {got!r} is unknown; expected {version!r}")
+    return root
+
+
+_OPTIONAL_VARS = frozenset({("nav", "pos_raw_ned_m"), ("nav", "gps_t_s"), ("nav", "gps_pos_ned_m")})
+
+
+def _survey_from_netcdf(ds: Any, file_size: int) -> Survey:
+    root = check_format(ds, FORMAT_NAME, FORMAT_VERSION)
+    with _reading("groups"):
+        groups = dict(ds.groups)
+    records: dict[str, Any] = {}
+    for group, cls in _RECORDS.items():
+        if group not in groups:
+            if group in _OPTIONAL_GROUPS:
+                records[group] = None
+                continue
+            raise SurveyError(f"no group '/{group}'")
+        grp = groups[group]
+        with _reading(f"group '/{group}' variables"):
+            variables = dict(grp.variables)
+        kwargs: dict[str, Any] = {}
+        for name, (dims, units, _) in _VARS[group].items():
+            label = f"{group}.{name} (variable '/{group}/{name}')"
+            if name not in variables:
+                if (group, name) in _OPTIONAL_VARS:
                     continue
-                raise SurveyError(f"survey file {str(path)!r} has no group '/{group}'")
-            ds = tree[group].to_dataset()
-            kwargs: dict[str, Any] = {}
-            for name in _VARS[group]:
-                if name in ds:
-                    kwargs[name] = np.array(ds[name].values)
-                elif name in ("pos_raw_ned_m", "gps_t_s", "gps_pos_ned_m"):
-                    continue
-                else:
-                    raise SurveyError(f"survey file {str(path)!r}: variable '/{group}/{name}' "
-                                      "is missing")
-            for name in _ATTRS[group]:
-                if name in ds.attrs:
-                    value = ds.attrs[name]
-                    kwargs[name] = value.item() if hasattr(value, "item") else value
+                raise SurveyError(f"{group}.{name}: variable '/{group}/{name}' is missing")
+            kwargs[name] = read_variable(variables[name], label, ndim=len(dims), units=units,
+                                         file_size=file_size)
+        attrs = read_attrs(grp, f"group '/{group}'")
+        for name in _ATTRS[group]:
+            if name in attrs:
+                kwargs[name] = attrs[name]
+        with _reading(f"the {group} record"):
             records[group] = cls(**kwargs)
-    attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in root.items()
-             if k not in ("format", "format_version", "Conventions")}
-    return Survey(nav=records["nav"], dvl=records["dvl"], multibeam=records["multibeam"],
-                  attrs=attrs)
+    attrs = {k: v for k, v in root.items() if k not in ("format", "format_version", "Conventions")}
+    with _reading("the survey"):
+        return Survey(nav=records["nav"], dvl=records["dvl"], multibeam=records["multibeam"],
+                      attrs=attrs, loop_closure=records["loop_closure"])

@@ -78,7 +78,15 @@ def row_weights(config: FitConfig, survey: Survey, obs: Observations,
     n = obs.n
     if config.weighting == "mu":
         # pairs from the DVL-only track: only their across-wall component (see A4 below)
-        return RowWeights(w1=np.ones(n), w2=np.full(n, config.mu2), w3=np.full(n - 1, config.mu3),
+        # an interval bridging a DVL dropout: μ3 scaled by σ3² / (σ3² + σ_bridge²), σ3 the row's
+        # stated DVL σ (fraction × distance), so the bridge loses weight by its measured error
+        w3 = np.full(n - 1, config.mu3)
+        if obs.bridge_sigma_m is not None and np.any(obs.bridge_sigma_m > 0):
+            frac = survey.dvl.displacement_noise_fraction or survey.dvl.scale_factor_sigma or \
+                _DEFAULT_DISPLACEMENT_FRACTION
+            s3 = np.maximum(frac * obs.distance_ice_m, 1e-3)
+            w3 = w3 * s3**2 / (s3**2 + obs.bridge_sigma_m**2)
+        return RowWeights(w1=np.ones(n), w2=np.full(n, config.mu2), w3=w3,
                           w4=float(config.mu4), w5=float(config.mu5), sigmas={},
                           w4_along=0.0 if pairs_from_track and "A3" in config.objectives else None)
     warnings: list[str] = []
@@ -102,14 +110,26 @@ def row_weights(config: FitConfig, survey: Survey, obs: Observations,
             fraction = _DEFAULT_DISPLACEMENT_FRACTION
     speed_nav = obs.distance_nav_m / max(float(obs.t_s[-1] - obs.t_s[0]), 1e-9)
     s1 = config.sigma_position_m or max(drift * obs.distance_nav_m / 4.0, 0.01)
-    dvl_vel = np.hypot(fraction * obs.mean_speed_m_s, vel_noise)
-    s2 = config.sigma_velocity_m_s or max(float(np.hypot(drift * speed_nav, dvl_vel)), 1e-4)
     dt = np.diff(obs.t_s)
+    # Correlated DVL noise (config.correlated_noise). The "paper" model draws one velocity error per
+    # noise block of τ = noise_block_s: rows whose interval is shorter than τ share that draw. A row
+    # of interval Δt < τ then gets σ × √(τ/Δt), so that the τ/Δt rows of one block carry the block's
+    # information once (the variance of their sum matches the block's). White noise needs nothing.
+    tau_dvl = (stated.get("noise_block_s") or 0.0) if model == "paper" else 0.0
+    if config.correlated_noise and tau_dvl > 0:
+        inflate3 = np.sqrt(np.maximum(1.0, tau_dvl / np.maximum(dt, 1e-9)))
+        inflate2 = float(np.sqrt(max(1.0, tau_dvl / max(float(np.median(dt)), 1e-9))))
+    else:
+        inflate3, inflate2 = np.ones_like(dt), 1.0
+    dvl_vel = np.hypot(inflate2 * fraction * obs.mean_speed_m_s, vel_noise)
+    s2 = config.sigma_velocity_m_s or max(float(np.hypot(drift * speed_nav, dvl_vel)), 1e-4)
     if config.sigma_displacement_fraction is not None:
         s3 = config.sigma_displacement_fraction * obs.distance_ice_m
     else:
-        s3 = np.sqrt((fraction * obs.distance_ice_m) ** 2 + vel_noise**2 * dt * obs.ping_interval_s
-                     + 2 * range_noise**2)
+        s3 = np.sqrt((inflate3 * fraction * obs.distance_ice_m) ** 2
+                     + vel_noise**2 * dt * obs.ping_interval_s + 2 * range_noise**2)
+    if obs.bridge_sigma_m is not None:       # intervals bridging a DVL dropout (estimator.dvl_screen)
+        s3 = np.hypot(s3, obs.bridge_sigma_m)
     s3 = np.maximum(s3, 1e-3)
     # A4 (Eq. 15) is anisotropic. Across the wall a pair is the same ice up to the range noise of
     # both soundings and the chord error of interpolating between early soundings (spacing² κ / 8,

@@ -57,6 +57,27 @@ def heading_rmse_rad(est_heading_rad: np.ndarray, true_heading_rad: np.ndarray) 
     return float(np.sqrt(np.mean(np.angle(np.exp(1j * (diff - offset))) ** 2)))
 
 
+def aligned_errors_m(est_xy_m: np.ndarray, true_xy_m: np.ndarray) -> np.ndarray:
+    """Per-point map errors (n, 2) after the best rigid alignment, expressed in the *estimate's*
+    frame (the frame its covariance is in): R⁻¹ (aligned − true)."""
+    align = rigid_align_2d(est_xy_m, true_xy_m)
+    err = align.apply(est_xy_m) - true_xy_m
+    c, s = np.cos(align.angle_rad), np.sin(align.angle_rad)
+    return err @ np.array([[c, -s], [s, c]])     # row-vector form of R(−angle) e
+
+
+def consistency(est_xy_m: np.ndarray, true_xy_m: np.ndarray, shape_cov_m2: np.ndarray) -> dict[str, float]:
+    """NEES of the soundings against truth: the mean over soundings of eᵢᵀ Σᵢ⁻¹ eᵢ with e the rigidly
+    aligned error and Σᵢ the shape covariance (rigid gauge removed; estimator.uncertainty). A
+    consistent estimator gives a mean of 2 (the dimension). Also the covariance's predicted RMS
+    map error √(mean trace Σᵢ), to compare with rms_warp_m."""
+    err = aligned_errors_m(est_xy_m, true_xy_m)
+    sol = np.linalg.solve(shape_cov_m2, err[..., None])[..., 0]
+    nees = np.einsum("na,na->n", err, sol)
+    return {"nees_mean": float(np.mean(nees)), "nees_dof": 2,
+            "predicted_rms_m": float(np.sqrt(np.mean(np.trace(shape_cov_m2, axis1=1, axis2=2))))}
+
+
 def evaluate(estimate: Any, truth: Any) -> dict[str, float | int]:
     """One flat row of named, unit-suffixed figures for an estimate against the truth.
 
@@ -68,7 +89,11 @@ def evaluate(estimate: Any, truth: Any) -> dict[str, float | int]:
     gaps = estimate.loop_gaps_m()
     t_s = np.asarray(estimate.t_s)
     heading_err = heading_rmse_rad(estimate.heading_rad(t_s), truth.heading_at(t_s))
-    return {
+    out = {}
+    shape_cov = getattr(estimate, "sounding_shape_cov_b_m2", None)
+    if shape_cov is not None:
+        out.update(consistency(est_xy, true_xy, np.asarray(shape_cov)))
+    return out | {
         "rms_warp_m": rms_warp_m(est_xy, true_xy),
         "loop_gap_max_m": float(gaps.max()) if gaps.size else float("nan"),
         "loop_gap_rms_m": float(np.sqrt(np.mean(gaps**2))) if gaps.size else float("nan"),

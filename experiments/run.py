@@ -20,7 +20,9 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
-SPEC_KEYS = ("scenario", "scenario_overrides", "method", "method_overrides", "seed", "maps")
+SPEC_KEYS = ("scenario", "scenario_overrides", "method", "method_overrides", "seed", "maps", "known_heading")
+# "known_heading": true fits with the true heading given (fit(..., heading=...)): the accuracy floor
+# of the method's inner solve, the same pairs procedure on the track of that heading.
 # A run simulates the multibeam only when it is used: by the fit (pair_source "icp") or for the 3-D
 # map metrics ("maps": true). Otherwise the survey is DVL-only, which records exactly the same DVL
 # and nav data (each sensor has its own random stream), and pair_source "auto" means "track".
@@ -38,9 +40,11 @@ def normalise_spec(spec: Mapping[str, Any]) -> dict[str, Any]:
         "method_overrides": dict(spec.get("method_overrides") or {}),
         "seed": spec.get("seed", 0),
         "maps": spec.get("maps", False),
+        "known_heading": spec.get("known_heading", False),
     }
-    if not isinstance(out["maps"], bool):
-        raise ValueError(f"run spec key 'maps' = {out['maps']!r}: must be true or false")
+    for key in ("maps", "known_heading"):
+        if not isinstance(out[key], bool):
+            raise ValueError(f"run spec key {key!r} = {out[key]!r}: must be true or false")
     if not isinstance(out["seed"], int) or isinstance(out["seed"], bool) or out["seed"] < 0:
         raise ValueError(f"run spec key 'seed' = {out['seed']!r}: must be an integer >= 0")
     return out
@@ -84,6 +88,7 @@ def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
         "method": spec["method"],
         "seed": spec["seed"],
         "maps": spec["maps"],
+        "known_heading": spec["known_heading"],
         "scenario_overrides": json.dumps(spec["scenario_overrides"], sort_keys=True),
         "method_overrides": json.dumps(spec["method_overrides"], sort_keys=True),
         **_flat_overrides("scenario", spec["scenario_overrides"]),
@@ -104,7 +109,10 @@ def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
         survey, truth = _simulate_cached(scenario.to_toml(), spec["seed"])
         row["simulate_seconds"] = time.perf_counter() - start
         start = time.perf_counter()
-        estimate = fit(survey, config)
+        heading = None
+        if spec["known_heading"]:
+            heading = (truth.motion_t_s, truth.motion_heading_rad, truth.motion_rate_rad_s)
+        estimate = fit(survey, config, heading=heading)
         row["fit_seconds"] = time.perf_counter() - start
         row.update(evaluate(estimate, truth))
         if spec["maps"]:
@@ -118,6 +126,12 @@ def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
         for name in ("outer_iterations", "inner_solves", "converged", "condition_estimate"):
             if name in diagnostics:
                 row[name] = diagnostics[name]
+        screening = diagnostics.get("screening") or {}
+        for name in ("sentinel_pings", "duplicate_time_pings", "velocity_outlier_pings"):
+            row[f"n_{name}"] = len(screening.get(name, ()))
+        row["n_bridged_gaps"] = len(screening.get("bridged_gaps_s", ()))
+        for name, count in (diagnostics.get("rejected") or {}).items():
+            row[f"n_{name}"] = count
         row["warnings"] = "; ".join(map(str, diagnostics.get("warnings", ())))
         row["status"] = "ok"
     except Exception as exc:  # a failed run is a result, not a crash
@@ -158,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--maps", action="store_true",
                         help="also simulate the multibeam and add the 3-D map metrics (map_rms_m, "
                         "mesh_rms_m, ...) to the row")
+    parser.add_argument("--known-heading", action="store_true",
+                        help="fit with the true heading given (the accuracy floor of the inner solve)")
     parser.add_argument("--json", action="store_true",
                         help="print the row as one JSON object (default: a readable summary)")
     args = parser.parse_args(argv)
@@ -171,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             "scenario_overrides": parse_assignments(args.scenario_set, "--set"),
             "method_overrides": parse_assignments(args.fit_set, "--fit"),
             "maps": args.maps,
+            "known_heading": args.known_heading,
         }
         validate_spec(spec)
     except ValueError as exc:

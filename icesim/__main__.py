@@ -10,7 +10,8 @@ import sys
 
 EPILOG = """\
 outputs:
-  OUT              the survey (NetCDF-4; groups /nav, /dvl, /multibeam) - what the vehicle recorded
+  OUT              the survey (NetCDF-4; groups /nav, /dvl, /multibeam, and /loop_closure with
+                   --set faults.loop_closures=true) - what the vehicle recorded
   OUT.truth.nc     the ground truth (group /truth): outline, keel mesh, iceberg motion, true vehicle
                    path, true ensonified points. The estimator never reads it.
 
@@ -19,6 +20,7 @@ examples:
   python -m icesim --scenario small --seed 3 --out /tmp/small.nc
   python -m icesim --scenario paper --set dvl.rate_hz=10 --set 'motion.heading_rate_range_deg_h=[10, 20]'
   python -m icesim --scenario paper --write-scenario my.toml     # edit, then --scenario my.toml
+  python -m icesim --scenario small --set faults.dvl_outlier_fraction=0.05 --set faults.dvl_dropout_count=2
 """
 
 
@@ -43,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "--set vehicle.speed_m_s=2.0 or --set 'motion.speed_range_m_s=[0.05, 0.1]'; "
                         "repeatable")
     p.add_argument("--noise-free", action="store_true",
-                   help="switch off every noise source (INS drift, DVL and multibeam noise)")
+                   help="switch off every noise source (INS drift, DVL and multibeam noise); the "
+                        "scenario's [faults] are still injected")
     p.add_argument("--list-scenarios", action="store_true",
                    help="print the preset scenarios with one-line descriptions and exit")
     p.add_argument("--write-scenario", metavar="FILE.toml",

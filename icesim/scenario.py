@@ -21,6 +21,12 @@ is an error)::
                 velocity_noise_m_s, range_noise_m, scale_factor_sigma, noise_block_s,
                 max_range_m, noise_enabled
     [multibeam] rate_hz, n_beams, fan_deg, range_noise_m, max_range_m, enabled, noise_enabled
+    [faults]    dvl_outlier_fraction, dvl_outlier_sigma, dvl_dropout_count, dvl_dropout_duration_s,
+                dvl_dropout_start_s = [t0, t1, ...], dvl_dropout_mode = "missing" | "lock_loss",
+                dvl_sentinel_fraction, time_jitter_s, duplicate_fraction,
+                multibeam_spike_fraction, multibeam_spike_m, loop_closures,
+                loop_closure_spacing_s, false_pair_fraction
+                (every default means "no fault"; see :class:`Faults` and :mod:`icesim.faults`)
 """
 
 from __future__ import annotations
@@ -235,6 +241,93 @@ def _check_bool(section: str, obj: Any, name: str) -> None:
         _fail(f"{section}.{name}", getattr(obj, name), "must be true or false")
 
 
+@dataclass(frozen=True)
+class Faults:
+    """Injected sensor faults and an external loop-closure record (see :mod:`icesim.faults`).
+
+    Every default means "no fault": a scenario without a ``[faults]`` table simulates exactly as
+    before. Faults are not noise: ``simulate(..., noise_free=True)`` still applies them. Times are
+    seconds since the mission start, on the simulator's true clock.
+
+    - ``dvl_outlier_fraction`` of the DVL pings get a velocity outlier: on every v axis, with an
+      independent random sign, ``dvl_outlier_sigma`` × the DVL's per-ping velocity σ (noise model
+      "paper": displacement_noise_fraction × |u| of that ping; "physical": velocity_noise_m_s).
+    - ``dvl_dropout_count`` windows of ``dvl_dropout_duration_s`` in which the DVL loses ice lock,
+      starting at ``dvl_dropout_start_s`` (if given, its length sets the count) or else at times
+      drawn uniformly, without overlap, in the middle 80 % of the mission. ``dvl_dropout_mode``:
+      "missing" (no pings are logged in the window) or "lock_loss" (pings are logged with the RDI
+      no-data value −32768.0 in every component of range_v_m and vel_v_m_s).
+    - ``dvl_sentinel_fraction`` of the pings are isolated RDI "bad velocity" pings: every
+      component of vel_v_m_s is −32768.0 (the range is kept).
+    - ``time_jitter_s``: σ (s) of Gaussian jitter on the logged DVL times, clipped to ±0.4 × the
+      ping interval (so the order is kept) and to the nav record's span.
+    - ``duplicate_fraction`` of the pings are logged twice: an identical copy (same time) follows.
+    - ``multibeam_spike_fraction`` of the valid multibeam beams get a range error
+      N(0, ``multibeam_spike_m``²) (reflected to stay > 0).
+    - ``loop_closures``: also emit a place-recognition record of (t_late, t_early) pairs, one per
+      ``loop_closure_spacing_s`` of the late overlap pass, of which ``false_pair_fraction`` get a
+      wrong t_early at least 50 m (of ice distance) from the true partner.
+    """
+
+    dvl_outlier_fraction: float = 0.0
+    dvl_outlier_sigma: float = 10.0
+    dvl_dropout_count: int = 0
+    dvl_dropout_duration_s: float = 60.0
+    dvl_dropout_start_s: tuple[float, ...] = ()
+    dvl_dropout_mode: str = "missing"
+    dvl_sentinel_fraction: float = 0.0
+    time_jitter_s: float = 0.0
+    duplicate_fraction: float = 0.0
+    multibeam_spike_fraction: float = 0.0
+    multibeam_spike_m: float = 5.0
+    loop_closures: bool = False
+    loop_closure_spacing_s: float = 10.0
+    false_pair_fraction: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_unit_interval("faults", self, "dvl_outlier_fraction", "dvl_sentinel_fraction",
+                             "duplicate_fraction", "multibeam_spike_fraction", "false_pair_fraction")
+        if self.dvl_sentinel_fraction >= 1:
+            _fail("faults.dvl_sentinel_fraction", self.dvl_sentinel_fraction,
+                  "must be < 1 (a DVL record needs at least two valid pings)")
+        _check_positive("faults", self, "dvl_outlier_sigma", "time_jitter_s", "multibeam_spike_m",
+                        allow_zero=True)
+        _check_positive("faults", self, "dvl_dropout_duration_s", "loop_closure_spacing_s")
+        count = self.dvl_dropout_count
+        if not isinstance(count, int) or isinstance(count, bool) or count < 0:
+            _fail("faults.dvl_dropout_count", count, "must be an integer >= 0")
+        starts = self.dvl_dropout_start_s
+        if not isinstance(starts, tuple):
+            _fail("faults.dvl_dropout_start_s", starts, "must be a list of start times [s]")
+        for i, v in enumerate(starts):
+            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+                _fail(f"faults.dvl_dropout_start_s[{i}]", v, "must be a finite number >= 0")
+        if starts and count not in (0, len(starts)):
+            _fail("faults.dvl_dropout_count", count,
+                  f"disagrees with the {len(starts)} given dvl_dropout_start_s (leave it 0)")
+        if self.dvl_dropout_mode not in ("missing", "lock_loss"):
+            _fail("faults.dvl_dropout_mode", self.dvl_dropout_mode, "must be 'missing' or 'lock_loss'")
+        _check_bool("faults", self, "loop_closures")
+
+    @property
+    def n_dropouts(self) -> int:
+        """The number of DVL dropout windows (the given starts' count, else dvl_dropout_count)."""
+        return len(self.dvl_dropout_start_s) or self.dvl_dropout_count
+
+    @property
+    def any_dvl(self) -> bool:
+        """Whether any DVL fault is switched on."""
+        return bool(self.dvl_outlier_fraction > 0 or self.n_dropouts > 0 or self.dvl_sentinel_fraction > 0
+                    or self.time_jitter_s > 0 or self.duplicate_fraction > 0)
+
+
+def _check_unit_interval(section: str, obj: Any, *names: str) -> None:
+    _check_positive(section, obj, *names, allow_zero=True)
+    for name in names:
+        if getattr(obj, name) > 1:
+            _fail(f"{section}.{name}", getattr(obj, name), "must be a fraction in [0, 1]")
+
+
 SECTIONS: dict[str, type] = {
     "iceberg": Iceberg,
     "motion": Motion,
@@ -242,6 +335,7 @@ SECTIONS: dict[str, type] = {
     "nav": Nav,
     "dvl": Dvl,
     "multibeam": Multibeam,
+    "faults": Faults,
 }
 
 
@@ -256,6 +350,7 @@ class Scenario:
     nav: Nav = field(default_factory=Nav)
     dvl: Dvl = field(default_factory=Dvl)
     multibeam: Multibeam = field(default_factory=Multibeam)
+    faults: Faults = field(default_factory=Faults)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -318,11 +413,14 @@ def _nest(overrides: Mapping[str, Any]) -> dict[str, Any]:
     return nested
 
 
+_LIST_KEYS = frozenset({"faults.dvl_dropout_start_s"})  # variable-length lists; other tuples are pairs
+
+
 def _coerce(key: str, value: Any, template: Any) -> Any:
     """Bring a TOML value to the type of the default it replaces (lists → tuples, int → float)."""
     if isinstance(template, tuple):
         if not isinstance(value, list | tuple):
-            _fail(key, value, "must be a pair [lo, hi]")
+            _fail(key, value, "must be a list" if key in _LIST_KEYS else "must be a pair [lo, hi]")
         return tuple(float(v) if isinstance(v, int) and not isinstance(v, bool) else v
                      for v in value)
     if isinstance(template, bool):

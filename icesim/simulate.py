@@ -1,23 +1,37 @@
 """Scenario + seed → (Survey, Truth): the simulator's one entry point.
 
 Random streams: ``np.random.SeedSequence(seed).spawn(8)``, used in this fixed order:
-0 motion, 1 nav, 2 dvl, 3 multibeam, 4–7 spare (future sensors). The iceberg's shape comes from
-``iceberg.shape_seed`` alone. Switching one sensor's noise, or the multibeam itself, on or off thus
-leaves every other record bit-identical.
+0 motion, 1 nav, 2 dvl, 3 multibeam, 4 faults, 5–7 spare (future sensors). The iceberg's shape
+comes from ``iceberg.shape_seed`` alone. Switching one sensor's noise, or the multibeam itself, on
+or off thus leaves every other record bit-identical. The faults stream is split once more, one
+child per fault kind (:func:`icesim.faults.fault_rngs`); with every fault off it is not used, and
+the survey is bit-identical to one simulated without a ``[faults]`` table.
+
+Faults (:mod:`icesim.faults`) are applied after the sensors, also when ``noise_free=True`` (they
+are faults, not noise). The truth's per-DVL-ping arrays follow the DVL record as logged: one row
+per logged ping (a duplicate gets a copy of its truth row, a dropped ping loses its row), mapped
+through ``truth.dvl_source_index``.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import shapely
 import trimesh
 
-from estimator.survey import Survey
+from estimator.survey import LoopClosureRecord, Survey
+from icesim.faults import (
+    apply_dvl_faults,
+    apply_multibeam_spikes,
+    fault_rngs,
+    loop_closure_pairs,
+    velocity_sigma_m_s,
+)
 from icesim.mission import Mission
 from icesim.motion import IcebergMotion
 from icesim.nav import draw_nav_error, make_nav_record, path_length_m
@@ -26,13 +40,18 @@ from icesim.sensors import simulate_dvl, simulate_multibeam
 from icesim.shapes import make_keel, make_outline, outline_xy
 from icesim.survey import Truth
 
-STREAMS = ("motion", "nav", "dvl", "multibeam", "spare4", "spare5", "spare6", "spare7")
+STREAMS = ("motion", "nav", "dvl", "multibeam", "faults", "spare5", "spare6", "spare7")
+
+
+def stream_seeds(seed: int) -> dict[str, np.random.SeedSequence]:
+    """The SeedSequence of each component, in the documented order."""
+    children = np.random.SeedSequence(seed).spawn(len(STREAMS))
+    return dict(zip(STREAMS, children, strict=True))
 
 
 def streams(seed: int) -> dict[str, np.random.Generator]:
     """One independent generator per component, in the documented order."""
-    children = np.random.SeedSequence(seed).spawn(len(STREAMS))
-    return {name: np.random.default_rng(c) for name, c in zip(STREAMS, children, strict=True)}
+    return {name: np.random.default_rng(c) for name, c in stream_seeds(seed).items()}
 
 
 @dataclass(frozen=True)
@@ -65,7 +84,7 @@ def build_world(scenario: Scenario | str | Path, seed: int,
 def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bool = False
                    ) -> tuple[Survey, Truth, dict[str, float]]:
     """As :func:`simulate`, also returning wall times (s) per stage: shape, mission, nav, dvl,
-    multibeam."""
+    multibeam, faults."""
     sc = load(scenario)
     seed = int(seed)
     timings: dict[str, float] = {}
@@ -99,7 +118,36 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
         mb = simulate_multibeam(sc.multibeam, mission, motion, world.mesh, rngs["multibeam"], noise)
     timings["multibeam"] = time.perf_counter() - t0
 
-    survey = Survey(nav=nav, dvl=dvl.record, multibeam=None if mb is None else mb.record,
+    t0 = time.perf_counter()
+    faults = sc.faults
+    frngs = fault_rngs(stream_seeds(seed)["faults"])
+    t_ping = dvl.record.t_s
+    n_ping = t_ping.size
+    dvl_record = dvl.record
+    source = np.arange(n_ping, dtype=np.int64)
+    dvl_flags = np.zeros(n_ping, dtype=np.uint8)
+    windows = np.zeros((0, 2))
+    if faults.any_dvl:
+        res = apply_dvl_faults(
+            t_ping, dvl.record.range_v_m, dvl.record.vel_v_m_s,
+            velocity_sigma_m_s(sc.dvl, dvl.clean_vel_v_m_s), faults, frngs,
+            duration_s=mission.duration_s, ping_interval_s=1.0 / sc.dvl.rate_hz,
+            t_bounds_s=(float(t_nav[0]), float(t_nav[-1])))
+        dvl_record = replace(dvl.record, t_s=res.t_s, range_v_m=res.range_v_m, vel_v_m_s=res.vel_v_m_s)
+        source, dvl_flags, windows = res.source_index, res.fault_flags, res.dropout_windows_s
+    mb_record = None if mb is None else mb.record
+    mb_flags = np.zeros((0, 0), dtype=np.uint8)
+    if mb is not None:
+        spiked, mb_flags = apply_multibeam_spikes(mb.record.range_m, faults, frngs["multibeam_spike"])
+        if faults.multibeam_spike_fraction > 0:
+            mb_record = replace(mb.record, range_m=spiked)
+    lc = loop_closure_pairs(t_ping, dvl.point_b_m, dvl.clean_vel_v_m_s, faults, frngs["loop_closure"],
+                            (float(dvl_record.t_s[0]), float(dvl_record.t_s[-1])))
+    lc_record = (LoopClosureRecord(lc.t_late_s, lc.t_early_s, source="icesim")
+                 if faults.loop_closures else None)
+    timings["faults"] = time.perf_counter() - t0
+
+    survey = Survey(nav=nav, dvl=dvl_record, multibeam=mb_record, loop_closure=lc_record,
                     attrs={"source": "icesim", "scenario": sc.name, "seed": seed})
     truth = Truth(
         outline_b_m=outline_xy(world.outline),
@@ -114,10 +162,20 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
         vehicle_vel_ned_m_s=vel,
         vehicle_pos_b_m=mission.pos_b_m(t_nav),
         vehicle_rpy_rad=rpy,
-        dvl_point_b_m=dvl.point_b_m,
-        dvl_range_v_m=dvl.clean_range_v_m,
-        dvl_vel_v_m_s=dvl.clean_vel_v_m_s,
+        dvl_point_b_m=dvl.point_b_m[source],
+        dvl_range_v_m=dvl.clean_range_v_m[source],
+        dvl_vel_v_m_s=dvl.clean_vel_v_m_s[source],
         multibeam_point_b_m=np.zeros((0, 0, 3)) if mb is None else mb.point_b_m,
+        dvl_t_true_s=t_ping[source],
+        dvl_source_index=source,
+        dvl_fault_flags=dvl_flags,
+        dvl_dropout_windows_s=windows,
+        multibeam_fault_flags=mb_flags,
+        loop_closure_t_late_s=lc.t_late_s,
+        loop_closure_t_early_s=lc.t_early_s,
+        loop_closure_true_t_early_s=lc.true_t_early_s,
+        loop_closure_false=lc.false,
+        loop_closure_distance_m=lc.distance_m,
         attrs={"seed": seed, "scenario_name": sc.name, "scenario_toml": sc.to_toml(),
                "loop_length_m": mission.loop_length_m, "duration_s": mission.duration_s,
                "distance_m": distance, "noise_free": int(noise_free)},
@@ -128,7 +186,8 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
 def simulate(scenario: Scenario | str | Path, seed: int, *, noise_free: bool = False
              ) -> tuple[Survey, Truth]:
     """Simulate one survey. ``scenario``: a Scenario, a preset name or a TOML path.
-    ``noise_free=True`` switches every noise source off (INS drift, DVL, multibeam)."""
+    ``noise_free=True`` switches every noise source off (INS drift, DVL, multibeam); the
+    scenario's ``[faults]`` are still applied (see the module docstring)."""
     survey, truth, _ = simulate_timed(scenario, seed, noise_free=noise_free)
     return survey, truth
 

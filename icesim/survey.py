@@ -10,14 +10,14 @@ seconds, radians.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from estimator.errors import SurveyError
-from estimator.survey import Survey, read_survey, write_survey
+from estimator.survey import Survey, check_format, open_netcdf, read_survey, read_variable, write_survey
 
 __all__ = ["Survey", "Truth", "read_survey", "read_truth", "truth_path_for", "write_survey",
            "write_truth"]
@@ -43,7 +43,20 @@ _TRUTH_VARS: dict[str, tuple[tuple[str, ...], str, str]] = {
     "dvl_vel_v_m_s": (("dvl_ping", "axis"), "m s-1", "noise-free DVL velocity, vehicle frame"),
     "multibeam_point_b_m": (("mb_ping", "beam", "axis"), "m",
                             "true b-frame point of each multibeam return; NaN = no return"),
+    "dvl_t_true_s": (("dvl_ping",), "s", "true time of each logged DVL ping (before time jitter)"),
+    "dvl_source_index": (("dvl_ping",), "1", "index of each logged DVL ping on the simulator's ping clock"),
+    "dvl_fault_flags": (("dvl_ping",), "1", "injected DVL faults per logged ping: 1 outlier, "
+                        "2 sentinel, 4 lock loss, 8 duplicate copy"),
+    "dvl_dropout_windows_s": (("dropout", "bound"), "s", "DVL dropout windows [start, end), true clock"),
+    "multibeam_fault_flags": (("mb_ping", "beam"), "1", "injected multibeam faults per beam: 1 range spike"),
+    "loop_closure_t_late_s": (("lc_pair",), "s", "loop-closure record: late time (as in the survey)"),
+    "loop_closure_t_early_s": (("lc_pair",), "s", "loop-closure record: early time (as in the survey)"),
+    "loop_closure_true_t_early_s": (("lc_pair",), "s", "the true early partner's time of each pair"),
+    "loop_closure_false": (("lc_pair",), "1", "1 where the pair's early time is a false partner"),
+    "loop_closure_distance_m": (("lc_pair",), "m", "true distance of the late ice point to the early pass"),
 }
+
+_BOOL_VARS = frozenset({"loop_closure_false"})
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,7 +64,13 @@ class Truth:
     """Ground truth of one simulated survey. Arrays are float64 except ``mesh_faces`` (int64).
 
     Motion and vehicle samples are at the nav times ``motion_t_s``; DVL and multibeam arrays are
-    per ping of the survey's records (multibeam (P, B, 3); (0, 0, 3) when it is disabled).
+    per ping of the survey's records *as logged* (one DVL row per logged ping, also when faults drop
+    or duplicate pings: ``dvl_source_index`` maps them to the simulator's ping clock; multibeam
+    (P, B, 3); (0, 0, 3) when it is disabled). ``dvl_range_v_m``/``dvl_vel_v_m_s`` are true values,
+    also for sentinel pings. Fault truth (see :mod:`icesim.faults`): ``dvl_fault_flags`` (uint8
+    FAULT_* bits per logged ping), ``dvl_dropout_windows_s`` (k, 2), ``multibeam_fault_flags``
+    (uint8 (P, B)), and the loop-closure record's pairs with ``loop_closure_false`` (bool) marking
+    the false ones. These have defaults (no faults), so older truth files still read.
     ``attrs``: seed, scenario_name, scenario_toml, loop_length_m, duration_s, distance_m.
     """
 
@@ -71,6 +90,16 @@ class Truth:
     dvl_range_v_m: np.ndarray
     dvl_vel_v_m_s: np.ndarray
     multibeam_point_b_m: np.ndarray
+    dvl_t_true_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    dvl_source_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    dvl_fault_flags: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.uint8))
+    dvl_dropout_windows_s: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    multibeam_fault_flags: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=np.uint8))
+    loop_closure_t_late_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    loop_closure_t_early_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    loop_closure_true_t_early_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    loop_closure_false: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    loop_closure_distance_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     attrs: dict[str, Any] = field(default_factory=dict)
 
     def mesh(self):
@@ -102,7 +131,10 @@ def write_truth(truth: Truth, path: str | Path) -> Path:
 
     data_vars = {}
     for name, (dims, units, long_name) in _TRUTH_VARS.items():
-        data_vars[name] = xr.Variable(dims, getattr(truth, name), {"units": units, "long_name": long_name})
+        value = np.asarray(getattr(truth, name))
+        if value.dtype == bool:  # NetCDF has no bool: store int8, restore on read
+            value = value.astype(np.int8)
+        data_vars[name] = xr.Variable(dims, value, {"units": units, "long_name": long_name})
     attrs = {"format": TRUTH_FORMAT, "Conventions": "CF-1.8"}
     attrs.update({k: v for k, v in truth.attrs.items() if v is not None})
     tree = xr.DataTree.from_dict({"/": xr.Dataset(attrs=attrs), "/truth": xr.Dataset(data_vars)})
@@ -112,27 +144,40 @@ def write_truth(truth: Truth, path: str | Path) -> Path:
 
 
 def read_truth(path: str | Path) -> Truth:
-    """Read a file written by :func:`write_truth`. Raises SurveyError for a missing/bad file."""
-    import xarray as xr
+    """Read a file written by :func:`write_truth`.
 
+    Raises SurveyError, naming the file and the variable, for a missing, damaged or foreign file
+    (root ``format`` not ``"iceberg-auv-truth"``, no ``/truth`` group), a missing variable (except
+    those added after the first format, which default to "no faults"), and a variable of the wrong
+    number of dimensions, data type or ``units``.
+    """
     path = Path(path)
-    if not path.is_file():
-        raise SurveyError(f"truth file {str(path)!r} does not exist")
-    try:
-        tree = xr.open_datatree(path, engine="netcdf4")
-    except Exception as exc:
-        raise SurveyError(f"truth file {str(path)!r} is not a readable NetCDF-4 file: {exc}") from exc
-    with tree:
-        if tree.attrs.get("format") != TRUTH_FORMAT or "truth" not in tree.children:
-            raise SurveyError(f"truth file {str(path)!r} has no '/truth' group of format {TRUTH_FORMAT!r}")
-        ds = tree["truth"].to_dataset()
-        kwargs: dict[str, Any] = {}
-        for f in fields(Truth):
-            if f.name == "attrs":
+    where = f"truth file {str(path)!r}"
+    with open_netcdf(path, "truth file") as ds:
+        try:
+            return _truth_from_netcdf(ds, path.stat().st_size)
+        except SurveyError as exc:
+            raise SurveyError(f"{where}: {exc}") from exc
+        except Exception as exc:
+            raise SurveyError(f"{where}: cannot be read ({type(exc).__name__}: {exc})") from exc
+
+
+def _truth_from_netcdf(ds: Any, file_size: int) -> Truth:
+    root = check_format(ds, TRUTH_FORMAT, None)
+    if "truth" not in ds.groups:
+        raise SurveyError(f"no group '/truth' (format {TRUTH_FORMAT!r})")
+    variables = dict(ds.groups["truth"].variables)
+    kwargs: dict[str, Any] = {}
+    for f in fields(Truth):
+        if f.name == "attrs":
+            continue
+        dims, units, _ = _TRUTH_VARS[f.name]
+        if f.name not in variables:
+            if f.default_factory is not MISSING:  # written before the field existed
                 continue
-            if f.name not in ds:
-                raise SurveyError(f"truth file {str(path)!r}: variable '/truth/{f.name}' is missing")
-            kwargs[f.name] = np.array(ds[f.name].values)
-        attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in tree.attrs.items()
-                 if k not in ("format", "Conventions")}
+            raise SurveyError(f"truth.{f.name}: variable '/truth/{f.name}' is missing")
+        value = read_variable(variables[f.name], f"truth.{f.name} (variable '/truth/{f.name}')",
+                              ndim=len(dims), units=units, file_size=file_size, as_float=False)
+        kwargs[f.name] = value.astype(bool) if f.name in _BOOL_VARS else value
+    attrs = {k: v for k, v in root.items() if k not in ("format", "Conventions")}
     return Truth(**kwargs, attrs=attrs)

@@ -8,7 +8,7 @@ import pytest
 from synthetic import make_survey
 
 from estimator import EstimatorError, FitConfig, SurveyError, fit, method_preset, read_survey, write_survey
-from estimator.survey import DvlRecord, Survey
+from estimator.survey import FLAG_DUPLICATE_TIME, DvlRecord, Survey
 
 SYN = make_survey(dvl_rate_hz=1.0)
 
@@ -36,12 +36,29 @@ def test_nan_in_a_file_raises_through_read_survey(tmp_path):
         read_survey(path)
 
 
-@pytest.mark.parametrize("what", ["duplicate", "unsorted"])
-def test_bad_times_raise(what):
+def test_unsorted_dvl_time_raises():
     t = SYN.survey.dvl.t_s.copy()
-    t[10] = t[9] if what == "duplicate" else t[8]
-    with pytest.raises(SurveyError, match=rf"dvl.t_s\[10\] = .* is {what}"):
+    t[10] = t[8]
+    with pytest.raises(SurveyError, match=r"dvl.t_s\[10\] = .* is unsorted"):
         DvlRecord(**_dvl(t_s=t))
+
+
+def test_duplicate_dvl_time_is_flagged_not_an_error():
+    t = SYN.survey.dvl.t_s.copy()
+    t[10] = t[9]
+    dvl = DvlRecord(**_dvl(t_s=t))
+    assert dvl.ping_flags[10] == FLAG_DUPLICATE_TIME and dvl.ping_flags.sum() == FLAG_DUPLICATE_TIME
+    clean, index = dvl.clean()
+    assert 10 not in index and clean.t_s.size == t.size - 1
+
+
+@pytest.mark.parametrize("what", ["duplicate", "unsorted"])
+def test_bad_nav_times_raise(what):
+    nav = SYN.survey.nav
+    t = nav.t_s.copy()
+    t[10] = t[9] if what == "duplicate" else t[8]
+    with pytest.raises(SurveyError, match=rf"nav.t_s\[10\] = .* is {what}"):
+        dataclasses.replace(nav, t_s=t)
 
 
 def test_knot_span_without_soundings_names_spline_span_and_interval():
@@ -59,7 +76,8 @@ def test_knot_span_without_soundings_names_spline_span_and_interval():
                                          ("outer", "newton"), ("eq10", "paper"), ("weighting", "ml"),
                                          ("pair_source", "sonar"), ("loop_heading_model", "cubic"),
                                          ("objectives", ("A2", "A3")),
-                                         ("objectives", ("A1", "A6")), ("sounding_interval_s", 0.0)])
+                                         ("objectives", ("A1", "A6")), ("sounding_interval_s", -1.0),
+                                             ("robust_loss", "l1"), ("robust_iterations", 0)])
 def test_bad_config_raises_naming_field_and_value(field, value):
     with pytest.raises(EstimatorError, match=rf"FitConfig.{field} = "):
         method_preset("paper").replace(**{field: value})

@@ -126,3 +126,17 @@ def test_property_recovers_small_transforms(angle, dx, dy):
     assert res.ok, res.flags
     back = res.apply(moved(SOURCE, angle, (dx, dy)))
     assert np.max(np.linalg.norm(back[:, :2] - SOURCE[:, :2], axis=1)) < 1e-2
+
+
+def test_limit_cycle_counts_as_converged():
+    from estimator.icp import _cycle
+
+    a, b, c = np.array([0.0, 0.0, 0.0]), np.array([0.004, -0.002, 0.0]), np.array([0.0, 0.003, 0.001])
+    start = [np.array([1.0, 1.0, 1.0]), np.array([0.3, 0.2, 0.1])]
+    assert _cycle([*start, a, b, a], 1e-4, 0.01) is not None          # a 2-cycle
+    states = _cycle([*start, a, b, c, a + 1e-5], 1e-4, 0.01)           # a 3-cycle, back within tolerance
+    assert states is not None and states.shape == (3, 3)
+    assert _cycle([*start, a, 10 * b, a], 1e-4, 0.01) is None          # too wide to call converged
+    assert _cycle([*start, a, b, c], 1e-4, 0.01) is None               # no return: still moving
+    with pytest.raises(EstimatorError, match="cycle_tolerance_m"):
+        IcpConfig(cycle_tolerance_m=0.0)

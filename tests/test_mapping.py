@@ -65,10 +65,13 @@ def exact_survey(survey, truth):
 # ---- mapping --------------------------------------------------------------------------------------
 def test_true_motion_reproduces_true_points(world):
     survey = exact_survey(world.survey, world.truth)
-    m = map_multibeam(true_motion(world.truth), survey)
-    true = world.truth.multibeam_point_b_m[m.ping_index, m.beam_index]
-    assert m.size == int(np.isfinite(survey.multibeam.range_m).sum())
-    np.testing.assert_allclose(m.points_b_m, true, atol=1e-6)
+    n_returns = int(np.isfinite(survey.multibeam.range_m).sum())
+    for screen in (False, True):
+        m = map_multibeam(true_motion(world.truth), survey, screen=screen)
+        true = world.truth.multibeam_point_b_m[m.ping_index, m.beam_index]
+        assert m.size + m.n_spikes == n_returns
+        assert m.n_spikes == 0 if not screen else m.n_spikes <= 0.005 * n_returns  # grazing returns
+        np.testing.assert_allclose(m.points_b_m, true, atol=1e-6)
 
 
 def test_vectorised_cast_equals_naive_loop(world):

@@ -1,0 +1,237 @@
+"""Uncertainty of the fit: covariances of the soundings and of the motion splines (issue 7, item 2).
+
+The linearised joint problem has unknowns θ = [b (n × 2, frame b, m), P (N_x × 2, frame I, m)] and
+the free heading control points c (rad; c_1 = 0 is the gauge ψ(t_1) = 0, Eq. 3). Its Gauss–Newton
+information matrix is [[AᵀWA, AᵀWG], [GᵀWA, GᵀWG]] with A the inner matrix (Eqs. 12–16) and G the
+heading derivative of the residual at fixed θ. The marginal covariances follow from the blocks that
+variable projection already has (Eq. 18):
+
+- the heading: Σ_c = σ₀² (J_vpᵀ J_vp)⁻¹, J_vp the reduced (Golub–Pereyra) Jacobian, which is the
+  Schur complement of the information matrix onto c;
+- the inner unknowns: Σ_θ = σ₀² N⁻¹ + D Σ_c Dᵀ, with N = AᵀWA and D = ∂θ*/∂c = −N⁻¹(AᵀW G + ∂Aᵀr)
+  the derivative of the inner solution along the heading (the heading's uncertainty propagated).
+
+σ₀² is 1 when the rows are weighted by 1/σ² from the sensors (``weighting="sigma"``): the
+covariance is then the a-priori one. With the paper's μ weights the σ's are only relative, and the
+a-posteriori variance factor σ̂₀² = r̂ᵀr̂ / (rows − unknowns) is used.
+
+Only the 2 × 2 diagonal blocks of Σ_b are formed: from the banded Cholesky factor of the b–b block
+(:class:`estimator.structured.Heading`) by the Takahashi recursion for the entries of M⁻¹ inside
+the band (O(n u²) for half-bandwidth u), then the A5 Woodbury and the P Schur-complement terms as
+low-rank row products. The generic sparse path (no banded factor) solves for unit columns instead.
+
+The b frame's origin and orientation are gauges (A5 and ψ(t_1) = 0 only pick them); a map's
+*shape* error, the one ``rms_warp_m`` measures after a rigid alignment, is e − G_r (G_rᵀG_r)⁻¹ G_rᵀ e
+with G_r the three rigid motions of the map (north, east, rotation about the centroid). The
+corresponding "shape" covariance blocks are returned too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import cho_solve
+
+from estimator.errors import EstimatorError
+
+
+@dataclass(frozen=True, eq=False)
+class Covariance:
+    """Covariances of one fit. Frames: b for soundings (m²), I for the position control points (m²),
+    rad² for the heading control points (the gauge c_1 = 0 has zero variance)."""
+
+    sounding_b_m2: np.ndarray          # (n, 2, 2), gauge of the fit (ψ(t_1) = 0, Σ b ≈ 0)
+    sounding_shape_b_m2: np.ndarray    # (n, 2, 2), rigid gauge removed (what rms_warp_m sees)
+    position_control_m2: np.ndarray    # (2 N_x, 2 N_x), row-major (north, east) per control point
+    heading_control_rad2: np.ndarray   # (N_ψ, N_ψ)
+    variance_factor: float             # σ₀² applied
+    variance_factor_a_posteriori: float  # r̂ᵀr̂ / (rows − unknowns), reported either way
+
+
+def band_inverse_diagonals(chol_band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal and first sub-diagonal of (L Lᵀ)⁻¹ for L in LAPACK lower band storage
+    (``chol_band[k, j] = L[j + k, j]``), by the Takahashi recursion restricted to the band:
+    for j from the last column back, Z[i, j] = −Σ_k L[k, j] Z[i, k] / L[j, j] (i, k in j+1..j+u) and
+    Z[j, j] = 1/L[j, j]² − Σ_k L[k, j] Z[k, j] / L[j, j]. O(N u²) time, O(u²) extra memory."""
+    u = chol_band.shape[0] - 1
+    size = chol_band.shape[1]
+    band = np.array(chol_band, dtype=np.float64)
+    for k in range(1, u + 1):          # entries past the matrix's end are not part of L
+        band[k, size - k:] = 0.0
+    diag = np.empty(size)
+    sub = np.zeros(size)
+    window = np.zeros((u + 1, u + 1))  # Z[j:j+u+1, j:j+u+1] (zero-padded past the end)
+    for j in range(size - 1, -1, -1):
+        ljj = band[0, j]
+        if not ljj > 0:
+            raise EstimatorError(f"covariance: Cholesky pivot {j} = {ljj!r} is not > 0")
+        lcol = band[1:, j]
+        inner = window[:u, :u]          # Z[j+1:j+u+1, j+1:j+u+1] before the shift
+        zcol = -(inner @ lcol) / ljj
+        zjj = 1.0 / ljj**2 - float(lcol @ zcol) / ljj
+        new = np.empty_like(window)
+        new[0, 0] = zjj
+        new[1:, 0] = zcol
+        new[0, 1:] = zcol
+        new[1:, 1:] = inner
+        window = new
+        diag[j] = zjj
+        sub[j] = zcol[0] if u > 0 else 0.0
+    return diag, sub
+
+
+def _blocks_from_rows(x: np.ndarray, middle: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) diagonal blocks of X M Xᵀ for X (2n, k)."""
+    xr = x.reshape(-1, 2, x.shape[1])
+    return np.einsum("nak,kl,nbl->nab", xr, middle, xr)
+
+
+def normal_inverse_blocks(system) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal 2 × 2 b-blocks of N⁻¹ (n, 2, 2) and the P–P block (2N_x, 2N_x) of N = AᵀWA.
+
+    ``system`` is an InnerSolution's ``system``: the structured banded one, or the generic sparse
+    one (then by solves for unit columns, O(n²): a fallback)."""
+    heading = getattr(system, "heading", None)
+    if heading is None:
+        return _generic_blocks(system)
+    st = heading.st
+    n = st.n
+    diag, sub = band_inverse_diagonals(heading.chol)
+    p = st.iperm[0::2]                  # permuted position of each sounding's north unknown
+    blocks = np.empty((n, 2, 2))
+    blocks[:, 0, 0] = diag[p]
+    blocks[:, 1, 1] = diag[p + 1]
+    blocks[:, 0, 1] = blocks[:, 1, 0] = sub[p]
+    if heading.v is not None:           # A5 (Eq. 16): (M + UUᵀ)⁻¹ = M⁻¹ − (L⁻ᵀV) K (L⁻ᵀV)ᵀ
+        y = heading._bwd(heading.v.copy())
+        blocks -= _blocks_from_rows(y, heading.k)
+    s_inv = cho_solve(heading.schur, np.eye(heading.schur[0].shape[0]))
+    x = heading._bwd(heading.qw.copy())  # (M + UUᵀ)⁻¹ C
+    blocks += _blocks_from_rows(x, s_inv)
+    return blocks, s_inv
+
+
+def _generic_blocks(system) -> tuple[np.ndarray, np.ndarray]:
+    n_b = system.lu.n_b
+    total = n_b + system.lu.schur[0].shape[0]
+    blocks = np.empty((n_b // 2, 2, 2))
+    for start in range(0, n_b, 512):
+        stop = min(start + 512, n_b)
+        e = np.zeros((total, stop - start))
+        e[np.arange(start, stop), np.arange(stop - start)] = 1.0
+        cols = system.solve(e)
+        idx = np.arange(start, stop, 2)
+        local = idx - start
+        blocks[idx // 2, :, 0] = np.stack([cols[idx, local], cols[idx + 1, local]], axis=1)
+        blocks[idx // 2, :, 1] = np.stack([cols[idx, local + 1], cols[idx + 1, local + 1]], axis=1)
+    e = np.zeros((total, total - n_b))
+    e[n_b + np.arange(total - n_b), np.arange(total - n_b)] = 1.0
+    s_inv = system.solve(e)[n_b:]
+    return blocks, s_inv
+
+
+def rigid_gauge_basis(xy_m: np.ndarray) -> np.ndarray:
+    """(2n, 3) basis of the map's rigid motions at points ``xy_m`` (n, 2): north, east and a rotation
+    about the centroid (J (x − x̄)), stacked row-major like θ_b."""
+    n = xy_m.shape[0]
+    g = np.zeros((n, 2, 3))
+    g[:, 0, 0] = 1.0
+    g[:, 1, 1] = 1.0
+    d = xy_m - xy_m.mean(axis=0)
+    g[:, 0, 2] = -d[:, 1]
+    g[:, 1, 2] = d[:, 0]
+    return g.reshape(2 * n, 3)
+
+
+def shape_blocks(blocks: np.ndarray, sigma_g: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """Diagonal blocks of P Σ Pᵀ, P = I − G (GᵀG)⁻¹ Gᵀ, from Σ's diagonal blocks, Σ G (2n, 3) and G."""
+    h = g @ np.linalg.inv(g.T @ g)                       # (2n, 3)
+    gsg = g.T @ sigma_g                                  # Gᵀ Σ G (3, 3)
+    hr = h.reshape(-1, 2, 3)
+    sgr = sigma_g.reshape(-1, 2, 3)
+    cross = np.einsum("nak,nbk->nab", hr, sgr)           # H_i (Σ G)_iᵀ
+    out = blocks - cross - np.swapaxes(cross, 1, 2) + np.einsum("nak,kl,nbl->nab", hr, gsg, hr)
+    return 0.5 * (out + np.swapaxes(out, 1, 2))
+
+
+def fit_covariance(sol, jac_free: np.ndarray | None, dtheta_dc_free: np.ndarray | None,
+                   n_heading: int, weighting: str) -> Covariance:
+    """The :class:`Covariance` of a converged fit.
+
+    ``sol`` is the inner solution at the fitted heading; ``jac_free`` the VP Jacobian (rows, N_ψ − 1)
+    and ``dtheta_dc_free`` = ∂θ*/∂c (unknowns, N_ψ − 1, internal order: b then P), or None when the
+    heading was not estimated (a known heading: no heading term)."""
+    n = sol.sounding_b_m.shape[0]
+    nc = sol.control_points_m.shape[0]
+    rows = sol.residual.size
+    n_free = 0 if jac_free is None else jac_free.shape[1]
+    dof = rows - (2 * n + 2 * nc + n_free)
+    a_post = float(sol.residual @ sol.residual / dof) if dof > 0 else float("nan")
+    factor = 1.0 if weighting == "sigma" else a_post
+    if not np.isfinite(factor) or factor <= 0:
+        raise EstimatorError(f"covariance: variance factor {factor!r} (rows {rows}, unknowns "
+                             f"{rows - dof}) is not finite and > 0")
+    blocks, s_inv = normal_inverse_blocks(sol.system)
+    blocks = factor * blocks
+    cov_p = factor * s_inv
+    cov_c = np.zeros((n_heading, n_heading))
+    nb = 2 * n
+    g = rigid_gauge_basis(sol.sounding_b_m)
+    sigma_g = factor * sol.solve_normal(np.concatenate([g, np.zeros((2 * nc, 3))]))[:nb]
+    if jac_free is not None and n_free > 0:
+        jtj = jac_free.T @ jac_free
+        try:
+            cov_free = factor * np.linalg.inv(jtj)
+        except np.linalg.LinAlgError as exc:
+            raise EstimatorError("covariance: the heading Jacobian is rank deficient") from exc
+        cov_c[1:, 1:] = cov_free
+        d = dtheta_dc_free
+        db = d[:nb]
+        blocks = blocks + _blocks_from_rows(db, cov_free)
+        dp = d[nb:]
+        cov_p = cov_p + dp @ cov_free @ dp.T
+        sigma_g = sigma_g + db @ (cov_free @ (db.T @ g))
+    blocks = 0.5 * (blocks + np.swapaxes(blocks, 1, 2))
+    shape = shape_blocks(blocks, sigma_g, g)
+    for name, value in (("sounding", blocks), ("shape", shape), ("position", cov_p), ("heading", cov_c)):
+        if not np.all(np.isfinite(value)):
+            raise EstimatorError(f"covariance: the {name} covariance is not finite")
+    return Covariance(sounding_b_m2=blocks, sounding_shape_b_m2=shape, position_control_m2=cov_p,
+                      heading_control_rad2=cov_c, variance_factor=float(factor),
+                      variance_factor_a_posteriori=a_post)
+
+
+def nees(error_m: np.ndarray, cov_m2: np.ndarray) -> np.ndarray:
+    """Per-point normalised estimation error squared eᵢᵀ Σᵢ⁻¹ eᵢ for errors (n, 2) and blocks (n, 2, 2)."""
+    sol = np.linalg.solve(cov_m2, error_m[..., None])[..., 0]
+    return np.einsum("na,na->n", error_m, sol)
+
+
+def integrated_correlation_s(series: np.ndarray, interval_s: float, max_lag: int | None = None) -> float:
+    """Integrated autocorrelation time τ = Δt (1 + 2 Σ_k ρ_k) of a residual series (n,) or (n, d)
+    sampled every ``interval_s`` (s), per column averaged over the columns; the sum runs over the
+    initial positive sequence (Geyer: lags until the first pair sum ρ_{2m} + ρ_{2m+1} ≤ 0). White
+    noise gives τ ≈ Δt; a series that shares one error over T seconds gives τ ≈ T."""
+    x = np.asarray(series, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    n = x.shape[0]
+    if n < 4:
+        return float(interval_s)
+    x = x - x.mean(axis=0)
+    size = 1 << int(np.ceil(np.log2(2 * n)))
+    spec = np.fft.rfft(x, size, axis=0)
+    acf = np.fft.irfft(spec * np.conj(spec), size, axis=0)[:n].sum(axis=1)
+    if not acf[0] > 0:
+        return float(interval_s)
+    rho = acf / acf[0]
+    lags = n // 2 if max_lag is None else min(max_lag, n - 1)
+    total = 0.0
+    for m in range(0, lags // 2):
+        pair = rho[2 * m] + rho[2 * m + 1]
+        if pair <= 0:
+            break
+        total += pair
+    tau = interval_s * (2.0 * total - 1.0)
+    return float(max(tau, interval_s))
