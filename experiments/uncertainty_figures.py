@@ -1,6 +1,6 @@
 """Figure: per-sounding uncertainty ellipses of a fitted map, against its true error.
 
-    python -m experiments.uncertainty_figures --scenario paper --seed 0 --method paper --out reports/uncertainty
+    python -m experiments.uncertainty_figures --seed 0 --method paper --out reports/uncertainty
 
 Panel (a): the b-frame map with the 1-σ ellipses of the shape covariance (rigid gauge removed,
 ``Estimate.sounding_shape_cov_b_m2``) every k-th sounding, drawn ``--exaggerate`` times larger, and

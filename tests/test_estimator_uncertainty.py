@@ -42,7 +42,7 @@ def test_band_inverse_diagonals_equal_the_dense_inverse(n, u, seed):
 def noisy_solution():
     config = method_preset("paper")
     pairs = exact_pairs(NOISY, build_observations(NOISY.survey, config.sounding_interval_s).t_s)
-    obs, _, psi_basis, _, _, problem, search, _ = prepare(NOISY.survey, config, pairs)
+    _, _, psi_basis, _, _, problem, search, _ = prepare(NOISY.survey, config, pairs)
     result = _outer(search, config, np.zeros(search.n_free))
     return search, result.c_free, psi_basis, problem
 
