@@ -291,16 +291,21 @@ def given_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None) 
         p = _sounding_track(obs, rate)
         return np.linalg.norm(p[k] - ((1 - alpha)[:, None] * p[j] + alpha[:, None] * p[j + 1]), axis=1)
 
-    bound = config.loop_rate_bound_rad_s
-    n_grid = config.loop_rate_grid  # the pair gap is smooth in ω: a coarse grid suffices
-    grid = np.linspace(-bound, bound, n_grid)
-    values = np.array([np.mean(gap(r) ** 2) for r in grid])
-    best = int(np.argmin(values))
-    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, n_grid - 1)]
-    res = minimize_scalar(lambda r: float(np.mean(gap(r) ** 2)), bounds=(lo, hi), method="bounded",
-                          options={"xatol": 1e-12 + 1e-6 * (hi - lo)})
-    rate = float(res.x)
+    rate = _rate_closing_pairs(gap, config, np.mean)
     return LoopPairs(k=k, j=j, alpha=alpha, distance_m=gap(rate), rate_rad_s=rate, source="given")
+
+
+def _rate_closing_pairs(gap: Callable[[float], np.ndarray], config: FitConfig, average) -> float:
+    """The constant rate ω minimising ``average`` of the squared pair gaps: a coarse grid over
+    ±loop_rate_bound_rad_s (the gap is smooth in ω), then a bounded 1-D search around the best."""
+    bound = config.loop_rate_bound_rad_s
+    grid = np.linspace(-bound, bound, config.loop_rate_grid)
+    values = np.array([average(gap(r) ** 2) for r in grid])
+    best = int(np.argmin(values))
+    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
+    res = minimize_scalar(lambda r: float(average(gap(r) ** 2)), bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-12 + 1e-6 * (hi - lo)})
+    return float(res.x)
 
 
 def survey_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None = None) -> LoopPairs:
@@ -333,14 +338,7 @@ def survey_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None 
         p = _sounding_track(obs, rate)
         return np.linalg.norm(p[k] - ((1 - alpha)[:, None] * p[j] + alpha[:, None] * p[j + 1]), axis=1)
 
-    bound = config.loop_rate_bound_rad_s
-    grid = np.linspace(-bound, bound, config.loop_rate_grid)
-    values = np.array([np.median(gap(r) ** 2) for r in grid])
-    best = int(np.argmin(values))
-    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
-    res = minimize_scalar(lambda r: float(np.median(gap(r) ** 2)), bounds=(lo, hi), method="bounded",
-                          options={"xatol": 1e-12 + 1e-6 * (hi - lo)})
-    rate = float(res.x)
+    rate = _rate_closing_pairs(gap, config, np.median)
     return LoopPairs(k=k.astype(np.int64), j=j.astype(np.int64), alpha=alpha, distance_m=gap(rate),
                      rate_rad_s=rate, source="survey")
 
