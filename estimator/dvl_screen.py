@@ -19,6 +19,7 @@ frame v (FRD), m/s and m; times in s since the mission start.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,16 +114,19 @@ def bridge_gaps(t_s: np.ndarray, range_v_m: np.ndarray, vel_v_m_s: np.ndarray,
             np.concatenate(pieces_s), spans)
 
 
-def _flank_fit(t_s, vel_v_m_s, nav, t0: float, t1: float, flank_s: float):
-    """A straight line in time fitted to the ice point's inertial velocity v_INS + R_Iv u (Eq. 8)
-    over the valid pings within ``flank_s`` before t0 and after t1: the ice under the vehicle moves
-    smoothly (iceberg drift plus ψ̇ × lever arm), and many pings average the DVL noise down."""
+def _ice_point_velocity(t_s, vel_v_m_s, nav) -> np.ndarray:
+    """v_INS + R_Iv u (Eq. 8): the inertial velocity of the ensonified ice at the pings (m, 3)."""
+    v_ins, rot = _nav_at(nav, t_s)
+    return v_ins + rot.apply(vel_v_m_s)
+
+
+def _flank_line(t_s, v_pt, t0: float, t1: float, flank_s: float):
+    """A straight line in time fitted to the ice point's inertial velocity ``v_pt`` (Eq. 8) over the
+    valid pings within ``flank_s`` before t0 and after t1: the ice under the vehicle moves smoothly
+    (iceberg drift plus ψ̇ × lever arm), and many pings average the DVL noise down."""
     near = ((t_s >= t0 - flank_s) & (t_s <= t0)) | ((t_s >= t1) & (t_s <= t1 + flank_s))
-    tf = t_s[near]
-    v_ins, rot = _nav_at(nav, tf)
-    v_pt = v_ins + rot.apply(vel_v_m_s[near])
     mid = 0.5 * (t0 + t1)
-    coef = np.polynomial.polynomial.polyfit(tf - mid, v_pt, 1)
+    coef = np.polynomial.polynomial.polyfit(t_s[near] - mid, v_pt[near], 1)
 
     def line(t):
         return np.polynomial.polynomial.polyval(np.asarray(t) - mid, coef).T
@@ -130,12 +134,24 @@ def _flank_fit(t_s, vel_v_m_s, nav, t0: float, t1: float, flank_s: float):
     return line
 
 
-def _nav_at(nav, t_s: np.ndarray):
-    """INS velocity (k, 3) and attitude R_Iv (Rotation) at times ``t_s``."""
+def _flank_fit(t_s, vel_v_m_s, nav, t0: float, t1: float, flank_s: float):
+    near = ((t_s >= t0 - flank_s) & (t_s <= t0)) | ((t_s >= t1) & (t_s <= t1 + flank_s))
+    v_pt = np.zeros((t_s.size, 3))
+    v_pt[near] = _ice_point_velocity(t_s[near], vel_v_m_s[near], nav)
+    return _flank_line(t_s, v_pt, t0, t1, flank_s)
+
+
+@functools.lru_cache(maxsize=4)
+def _attitude_interpolator(nav):
     from scipy.spatial.transform import Slerp
 
+    return Slerp(nav.t_s, nav.rotation_iv())
+
+
+def _nav_at(nav, t_s: np.ndarray):
+    """INS velocity (k, 3) and attitude R_Iv (Rotation) at times ``t_s``."""
     vel = np.stack([np.interp(t_s, nav.t_s, nav.vel_ned_m_s[:, a]) for a in range(3)], axis=1)
-    return vel, Slerp(nav.t_s, nav.rotation_iv())(t_s)
+    return vel, _attitude_interpolator(nav)(t_s)
 
 
 def bridge_sigma_m(t_s: np.ndarray, vel_v_m_s: np.ndarray, duration_s: float, nav=None,
@@ -153,24 +169,22 @@ def bridge_sigma_m(t_s: np.ndarray, vel_v_m_s: np.ndarray, duration_s: float, na
     if hi <= lo:
         return float(np.sqrt(np.mean(u[:, :2] ** 2)) * duration_s)
     starts = np.linspace(lo, hi, max_windows)
+    # the bridge's error over a window is ∫ (q − q_bridge) dt: with nav, q = v_pt and the line fitted
+    # on the flanks (v_INS cancels); without, q = u and its chord between the window's ends
+    q = _ice_point_velocity(t, u, nav) if nav is not None else u
     errs = []
     for t0 in starts:
         t1 = t0 + duration_s
         inside = (t >= t0) & (t <= t1)
         if inside.sum() < 3:
             continue
-        ti = t[inside]
+        ti, qi = t[inside], q[inside][:, :2]
         if nav is None:
-            ui = u[inside][:, :2]
-            true = np.trapezoid(ui, ti, axis=0)
-            f = ((ti - t0) / duration_s)[:, None]
-            bridged = np.trapezoid((1 - f) * ui[0] + f * ui[-1], ti, axis=0)
+            f = ((ti - ti[0]) / (ti[-1] - ti[0]))[:, None]
+            ref = (1 - f) * qi[0] + f * qi[-1]
         else:
-            v_ins, rot = _nav_at(nav, ti)
-            true = np.trapezoid(rot.apply(u[inside])[:, :2], ti, axis=0)
-            line = _flank_fit(t, u, nav, t0, t1, flank)(ti)
-            bridged = np.trapezoid((line - v_ins)[:, :2], ti, axis=0)
-        errs.append(true - bridged)
+            ref = _flank_line(t, q, t0, t1, flank)(ti)[:, :2]
+        errs.append(np.trapezoid(qi - ref, ti, axis=0))
     if not errs:
         return 0.0
     return float(np.sqrt(np.mean(np.square(errs))))

@@ -261,11 +261,11 @@ def _fit_variance_components(survey: Survey, config: FitConfig, pairs, start: fl
     one row per correlation time was tried for the ``full`` preset and doubled its map error on the
     paper surveys (0.45 → 0.71 m, seeds 0–2), so σ̂ is used as estimated.
     """
-    base = config.replace(variance_iterations=0)
+    base = config.replace(variance_iterations=0, covariance=False)   # the last pass computes it
     est = fit(survey, base, pairs=pairs, heading=heading)
     n_rows = 2 * est.n
     dof = max(n_rows - 2 * est.position_control_m.shape[0], 1)
-    for _ in range(config.variance_iterations):
+    for index in range(config.variance_iterations):
         sig = est.diagnostics["sigmas"]
         updates = {}
         if config.sigma_position_m is None:
@@ -274,7 +274,9 @@ def _fit_variance_components(survey: Survey, config: FitConfig, pairs, start: fl
             updates["sigma_velocity_m_s"] = float(sig["sigma_velocity_m_s"]
                                                   * np.sqrt(est.costs["A2"] / max(n_rows, 1)))
         updates = {k: max(v, 1e-6) for k, v in updates.items()}
-        est = fit(survey, base.replace(**updates), pairs=pairs, heading=heading)
+        last = index == config.variance_iterations - 1
+        est = fit(survey, base.replace(**updates, covariance=config.covariance if last else False),
+                  pairs=pairs, heading=heading)
     est.diagnostics["variance_iterations"] = config.variance_iterations
     est.diagnostics["fit_seconds"] = time.perf_counter() - start
     return dataclasses.replace(est, config=config)

@@ -173,11 +173,15 @@ def build_observations(survey: Survey, interval_s: float,
     duration = float(t_ping[-1] - t_ping[0])
     t_snd = t_all[ping_index]
     bridge = np.zeros(ping_index.size - 1)
+    sigma_of: dict[float, float] = {}     # per gap length (to the ping interval): measured once
+    step = float(np.median(np.diff(dvl.t_s)))
     for g0, g1 in gaps:   # an interval spanning a dropout carries the bridge's error (Eq. 10)
         k = np.flatnonzero((t_snd[:-1] <= g0) & (t_snd[1:] >= g1))
         if k.size:
-            bridge[k] = np.hypot(bridge[k], dvl_screen.bridge_sigma_m(dvl.t_s, dvl.vel_v_m_s, g1 - g0,
-                                                                               nav, screen))
+            length = round((g1 - g0) / step) * step
+            if length not in sigma_of:
+                sigma_of[length] = dvl_screen.bridge_sigma_m(dvl.t_s, dvl.vel_v_m_s, length, nav, screen)
+            bridge[k] = np.hypot(bridge[k], sigma_of[length])
     flags = raw.ping_flags
     screening = {
         "sentinel_pings": np.flatnonzero(flags & FLAG_SENTINEL).tolist(),

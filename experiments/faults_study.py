@@ -39,6 +39,10 @@ CASES: dict[str, dict[str, Any]] = {
     "paper": {"method": "paper"},
     "full": {"method": "full"},
     "full_floor": {"method": "full", "known_heading": True},
+    # what the DVL alone permits: the INS made perfect, the true heading given
+    "full_floor_nav_off": {"method": "full", "known_heading": True,
+                           "scenario_overrides": {"nav.noise_enabled": False}},
+    "matched": {"method": "matched"},
     "full_physical": {"method": "full", "scenario": "paper-physical"},
     "full_physical_floor": {"method": "full", "scenario": "paper-physical", "known_heading": True},
     "robust_clean": {"method": "paper", "method_overrides": ROBUST},
@@ -62,6 +66,8 @@ NEES_CASE = "full"
 RATIOS = [
     ("full / paper (same surveys)", "full", "paper", 0.6),
     ("full / true-heading floor, paper DVL noise", "full", "full_floor", 1.5),
+    ("true-heading floor with a perfect INS (DVL noise only) / paper", "full_floor_nav_off", "paper", None),
+    ("matched (2 s) / paper", "matched", "paper", None),
     ("full / true-heading floor, physical DVL noise", "full_physical", "full_physical_floor", 1.5),
     ("5 % outliers at 10 sigma, robust / clean", "robust_outliers", "robust_clean", 1.10),
     ("5 % outliers at 10 sigma, non-robust / clean", "plain_outliers", "plain_clean", None),
