@@ -15,7 +15,8 @@ Every method we compare is a :class:`FitConfig`; sweeps set its fields by name
 - ``full``: every DVL ping is a sounding (``sounding_interval_s = 0``; n ≈ 12 000 at 5 Hz), weights
   from the sensors' σ's with the noise of each derived row scaled to its interval, and the σ of rows
   that share one noise draw inflated so that they carry that draw's information once
-  (``correlated_noise``, see :mod:`estimator.weights`).
+  (``correlated_noise``, see :mod:`estimator.weights`); its covariance is sampled from the sensors'
+  noise model (``covariance_samples``), which honours the DVL's correlated noise.
 
 The other presets select a sounding every 2 s (the paper does not state its selection; n ≈ 1250 for
 its 38-min loop).
@@ -97,6 +98,9 @@ class FitConfig:
     loop_refine_iterations: int = 1  # "track": re-pair on the DVL track under the fitted heading, refit
     # uncertainty (estimator.uncertainty): sounding, position and heading covariances in the Estimate
     covariance: bool = True
+    # > 0: the covariance by linearised sampling of the sensors' noise model, this many draws
+    # (estimator.uncertainty.sampled_covariance: honours correlated DVL and INS noise); 0: analytic
+    covariance_samples: int = 0
     # weighting="sigma": account for time-correlated noise (see estimator.weights): inflate the σ of
     # rows that share one noise draw (DVL noise blocks; INS residual correlation time)
     correlated_noise: bool = False
@@ -136,6 +140,9 @@ class FitConfig:
         if not _is_number(self.sounding_interval_s) or self.sounding_interval_s < 0:
             _bad("sounding_interval_s", self.sounding_interval_s,
                  "must be a finite number >= 0 (0: every DVL ping is a sounding)")
+        if not isinstance(self.covariance_samples, int) or self.covariance_samples < 0 \
+                or self.covariance_samples == 1:
+            _bad("covariance_samples", self.covariance_samples, "must be 0 (analytic) or an integer >= 2")
         if not isinstance(self.robust_iterations, int) or self.robust_iterations < 1:
             _bad("robust_iterations", self.robust_iterations, "must be an integer >= 1")
         for name in ("covariance", "correlated_noise", "dvl_screen"):
@@ -213,9 +220,9 @@ _PRESETS: dict[str, tuple[str, FitConfig]] = {
                 FitConfig(name="matched", weighting="sigma", variance_iterations=2)),
     "full": ("full rate: every DVL ping a sounding, weights 1/sigma^2 from the sensors, the sigma of "
              "rows sharing one noise draw inflated (DVL noise blocks, INS residual correlation time), "
-             "INS sigmas by variance components",
+             "INS sigmas by variance components, covariance sampled from the sensors' noise model",
              FitConfig(name="full", sounding_interval_s=0.0, weighting="sigma", variance_iterations=2,
-                       correlated_noise=True)),
+                       correlated_noise=True, covariance_samples=200)),
 }
 
 

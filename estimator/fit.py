@@ -140,12 +140,12 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, headin
     heading_c = search.full(result.c_free)
     cov = None
     if config.covariance:
-        cov_search = search
-        if config.correlated_noise:
-            cov_search = _correlation_inflated_search(obs, config, problem, search, sol)
-        jac, dtheta = cov_search.jacobian_and_dtheta(result.c_free)
-        cov_sol, _ = cov_search.evaluate(result.c_free)
-        cov = uncertainty.fit_covariance(cov_sol, jac, dtheta, psi_basis.n_basis, config.weighting)
+        if config.covariance_samples > 0:
+            noise = _noise_model(survey, obs, sol, weights)
+            cov = uncertainty.sampled_covariance(search, result.c_free, noise, config.covariance_samples)
+        else:
+            jac, dtheta = search.jacobian_and_dtheta(result.c_free)
+            cov = uncertainty.fit_covariance(sol, jac, dtheta, psi_basis.n_basis, config.weighting)
     est = _build_estimate(config, obs, pos_basis, psi_basis, heading_c, sol, loop, weights, result,
                           warnings, search, time.perf_counter() - start, cov)
     est.diagnostics["loop_refinements"] = refinements
@@ -221,27 +221,25 @@ def _irls(obs, config: FitConfig, problem, search, result, loop):
     return problem, search, result, flags, notes
 
 
-def _correlation_inflated_search(obs, config, problem, search, sol):
-    """The heading search whose normal equations give the covariance under correlated INS noise.
-
-    The A1 and A2 residuals of a full-rate fit are far from white: consecutive rows share one
-    slowly varying INS error, so a white model would count each correlation time τ's rows as
-    τ/Δt independent measurements and make the covariance that much too small. The covariance is
-    therefore taken from the normal equations with w1, w2 divided by κ = τ/Δt (τ the residuals'
-    integrated autocorrelation time, :func:`estimator.uncertainty.integrated_correlation_s`): the
-    information of one independent row per correlation time. The estimate itself keeps its weights.
-    """
+def _noise_model(survey: Survey, obs, sol, weights) -> uncertainty.NoiseModel:
+    """The noise the sampled covariance propagates: the DVL's as the survey states it; the INS rows'
+    as the fit's σ's (σ_2 less the DVL part it holds) with their residuals' correlation times."""
+    dvl = survey.dvl
     interval = float(np.median(np.diff(obs.t_s)))
-    kappa = {}
-    for name in ("A1", "A2"):
-        if name in sol.rows:
-            tau = uncertainty.integrated_correlation_s(sol.residual[sol.rows[name]].reshape(-1, 2), interval)
-            kappa[name] = max(1.0, tau / interval)
-    changes = {"w1": problem.w1 / kappa.get("A1", 1.0)}
-    if "A2" in kappa:
-        changes["w2"] = problem.w2 / kappa["A2"]
-    inflated = dataclasses.replace(problem, **changes)
-    return HeadingSearch(obs=obs, problem=inflated, basis=search.basis, eq10=config.eq10)
+    tau = {name: uncertainty.integrated_correlation_s(sol.residual[sol.rows[name]].reshape(-1, 2), interval)
+           for name in ("A1", "A2") if name in sol.rows}
+    frac = dvl.displacement_noise_fraction or 0.0
+    s1 = float(np.sqrt(1.0 / np.mean(weights.w1)))
+    s2 = float(np.sqrt(1.0 / np.mean(weights.w2)))
+    dvl_part = frac * obs.mean_speed_m_s if dvl.noise_model == "paper" else float(
+        np.hypot(dvl.velocity_noise_m_s or 0.0, (dvl.scale_factor_sigma or 0.0) * obs.mean_speed_m_s))
+    return uncertainty.NoiseModel(
+        dvl_model="physical" if dvl.noise_model == "physical" else "paper", dvl_fraction=frac,
+        dvl_block_s=dvl.noise_block_s or obs.ping_interval_s, dvl_scale_sigma=dvl.scale_factor_sigma or 0.0,
+        dvl_white_m_s=dvl.velocity_noise_m_s or 0.0, ins_position_m=s1,
+        ins_position_tau_s=tau.get("A1", interval),
+        ins_velocity_m_s=float(np.sqrt(max(s2**2 - dvl_part**2, (0.1 * s2) ** 2))),
+        ins_velocity_tau_s=tau.get("A2", interval))
 
 
 def _fit_variance_components(survey: Survey, config: FitConfig, pairs, start: float,

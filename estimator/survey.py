@@ -96,13 +96,14 @@ def sentinel_mask(array: np.ndarray) -> np.ndarray:
     return np.isin(array, np.asarray(DVL_SENTINELS, dtype=array.dtype))
 
 
-def check_no_sentinel(name: str, array: np.ndarray) -> None:
+def check_no_sentinel(name: str, array: np.ndarray,
+                      rule: str = "the nav record must hold real values only") -> None:
     """Raise SurveyError naming the first element of ``array`` that is a no-data sentinel."""
     bad = sentinel_mask(array)
     if bad.any():
         index = tuple(int(i) for i in np.argwhere(bad)[0])
         raise SurveyError(f"{name}[{', '.join(map(str, index))}] = {array[index].item()!r} is a no-data "
-                          f"sentinel {DVL_SENTINELS}; the nav record must hold real values only")
+                          f"sentinel {DVL_SENTINELS}; {rule}")
 
 
 def check_shape(name: str, array: np.ndarray, shape: tuple[int | None, ...]) -> None:
@@ -205,6 +206,7 @@ class DvlRecord:
         for name in ("t_s", "range_v_m", "vel_v_m_s"):
             object.__setattr__(self, name, _f64(f"dvl.{name}", getattr(self, name)))
         check_time("dvl.t_s", self.t_s, allow_equal=True)
+        check_no_sentinel("dvl.t_s", self.t_s, "times must be real (a sentinel may flag a range or velocity)")
         n = self.t_s.size
         check_shape("dvl.range_v_m", self.range_v_m, (n, 3))
         check_shape("dvl.vel_v_m_s", self.vel_v_m_s, (n, 3))
@@ -259,6 +261,7 @@ class MultibeamRecord:
         for name in ("t_s", "beam_angle_rad", "range_m"):
             object.__setattr__(self, name, _f64(f"multibeam.{name}", getattr(self, name)))
         check_time("multibeam.t_s", self.t_s)
+        check_no_sentinel("multibeam.t_s", self.t_s, "times must be real")
         check_shape("multibeam.beam_angle_rad", self.beam_angle_rad, (None,))
         check_finite("multibeam.beam_angle_rad", self.beam_angle_rad)
         outside = np.abs(self.beam_angle_rad) > np.pi
@@ -489,6 +492,8 @@ def open_netcdf(path: str | Path, what: str = "survey file") -> Iterator[Any]:
     where = f"{what} {str(path)!r}"
     if not path.is_file():
         raise SurveyError(f"{where} does not exist")
+    with _reading(where):
+        _check_hdf5_global_heaps(path, where)
     try:
         ds = netCDF4.Dataset(path, "r")
     except Exception as exc:  # netCDF-C/HDF5 report damaged or foreign files as OSError, others
@@ -504,6 +509,55 @@ def open_netcdf(path: str | Path, what: str = "survey file") -> Iterator[Any]:
             ds.close()
         except Exception as exc:
             raise SurveyError(f"{where} could not be closed ({type(exc).__name__}: {exc})") from exc
+
+
+_GCOL = b"GCOL"
+
+
+def _check_hdf5_global_heaps(path: Path, where: str) -> None:
+    """Reject a file holding a damaged HDF5 global heap collection ("GCOL") on which the HDF5
+    library would loop forever while opening it.
+
+    HDF5 (as bundled with netCDF4) walks a collection's objects by their stored sizes, without a
+    checksum: an object of stored size 0 (e.g. a zeroed block) never advances the walk, and netCDF
+    reads these collections (dimension lists, variable-length strings) as it opens the file. So the
+    objects of each collection are walked here first, the way HDF5 does, and a walk that would not
+    advance or would leave the collection raises SurveyError. A candidate is a collection only if
+    its version is 1 and its reserved bytes are 0 (a stray "GCOL" in raw data hardly ever is).
+    """
+    import mmap
+
+    size = path.stat().st_size
+    if size == 0:
+        raise SurveyError(f"{where} is empty (0 bytes); not a NetCDF-4 file")
+    with path.open("rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+        if buf[:8] != b"\x89HDF\r\n\x1a\n":
+            return  # not HDF5 at offset 0 (netCDF-3 or foreign): the library's open rejects it
+        # size of lengths (bytes): superblock v0/v1 at byte 14, v2/v3 at byte 10
+        n_len = buf[14] if buf[8] in (0, 1) and size > 14 else (buf[10] if size > 10 else 8)
+        if n_len not in (2, 4, 8, 16):
+            return  # a damaged superblock: the library rejects it
+        head = 8 + n_len              # signature, version, 3 reserved, collection size
+        obj_head = 8 + n_len          # index (2), references (2), reserved (4), object size
+        at = buf.find(_GCOL)
+        while at >= 0:
+            if at + head <= size and buf[at + 4] == 1 and buf[at + 5:at + 8] == b"\0\0\0":
+                length = int.from_bytes(buf[at + 8:at + head], "little")
+                end = at + length
+                if length < head or end > size:
+                    raise SurveyError(f"{where}: HDF5 global heap collection at byte {at} declares "
+                                      f"{length} bytes, beyond the file's {size}; the file is damaged")
+                p = at + head
+                while p < end and p + obj_head <= end:
+                    index = int.from_bytes(buf[p:p + 2], "little")
+                    obj_size = int.from_bytes(buf[p + 8:p + obj_head], "little")
+                    need = obj_head + -(-obj_size // 8) * 8 if index > 0 else obj_size
+                    if need == 0 or p + need > end:
+                        raise SurveyError(
+                            f"{where}: HDF5 global heap collection at byte {at} has a damaged object "
+                            f"(index {index}, size {obj_size}) at byte {p}; the file is damaged")
+                    p += need
+            at = buf.find(_GCOL, at + 1)
 
 
 @contextmanager

@@ -235,3 +235,104 @@ def integrated_correlation_s(series: np.ndarray, interval_s: float, max_lag: int
         total += pair
     tau = interval_s * (2.0 * total - 1.0)
     return float(max(tau, interval_s))
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """The noise the sampled covariance propagates (:func:`sampled_covariance`). Units in the names.
+
+    DVL (from the survey's stated noise): ``dvl_model`` "paper" draws one horizontal velocity
+    error per ``dvl_block_s`` block of σ = ``dvl_fraction`` × |u|; "physical" a per-survey scale
+    factor of σ ``dvl_scale_sigma`` plus white per-ping noise ``dvl_white_m_s``. INS rows A1/A2:
+    first-order autoregressive errors of σ ``ins_position_m`` / ``ins_velocity_m_s`` and correlation
+    time ``ins_position_tau_s`` / ``ins_velocity_tau_s``. Loop pairs: white at their own weight."""
+
+    dvl_model: str
+    dvl_fraction: float
+    dvl_block_s: float
+    dvl_scale_sigma: float
+    dvl_white_m_s: float
+    ins_position_m: float
+    ins_position_tau_s: float
+    ins_velocity_m_s: float
+    ins_velocity_tau_s: float
+
+
+def _ar1(rng: np.random.Generator, t_s: np.ndarray, sigma: float, tau_s: float, k: int) -> np.ndarray:
+    """(n, 2, k) stationary AR(1) draws of σ ``sigma`` and correlation time ``tau_s`` at times t_s."""
+    n = t_s.size
+    out = np.empty((n, 2, k))
+    out[0] = rng.standard_normal((2, k))
+    a = np.exp(-np.diff(t_s) / max(tau_s, 1e-9))
+    drive = rng.standard_normal((n - 1, 2, k))
+    for i in range(1, n):                       # n sequential steps of a (2, k) update
+        out[i] = a[i - 1] * out[i - 1] + np.sqrt(1 - a[i - 1] ** 2) * drive[i - 1]
+    return sigma * out
+
+
+def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: int = 200,
+                       seed: int = 0, weighting: str = "sigma") -> Covariance:
+    """Covariance of the fit from the sensors' noise model, by linearised sampling.
+
+    ``samples`` data perturbations δy are drawn from ``noise`` (a seeded Generator: the same fit
+    gives the same covariance) and pushed through the linearised estimator: the inner solution
+    moves by N⁻¹AᵀW δy and the heading by δc = (J_vpᵀJ_vp)⁻¹ J_vpᵀ W^½ δy, which moves the inner
+    solution by (∂θ*/∂c) δc (Eqs. 17, 18). The covariances are the sample second moments. Unlike
+    :func:`fit_covariance` this honours noise that is correlated between rows: the DVL's noise
+    blocks (one draw shared by every A2 and A3 row in a block, Eqs. 8, 10) or its scale factor, and
+    autocorrelated INS errors. With white noise at the fit's own weights both agree (to sampling
+    error, √(2/samples) relative)."""
+    obs, problem = search.obs, search.problem
+    sol, _ = search.evaluate(c_free)
+    jac, dtheta = search.jacobian_and_dtheta(c_free)
+    rng = np.random.default_rng(seed)
+    n, k = obs.n, samples
+    c = search.full(c_free)
+    psi_ping = search.basis_ping @ c
+    rows = sol.rows
+    wg = np.zeros((sol.residual.size, k))
+    # DVL velocity errors at the pings, horizontal NED, (m, 2, k) (isotropic in the plane, so the
+    # v → I rotation of a block's draw is immaterial)
+    t = obs.t_ping_s
+    speed = np.linalg.norm(obs.neg_u_ned_ping, axis=1)
+    if noise.dvl_model == "physical":
+        scale = noise.dvl_scale_sigma * rng.standard_normal(k)
+        du = scale[None, None, :] * (-obs.neg_u_ned_ping)[:, :, None]
+        du = du + noise.dvl_white_m_s * rng.standard_normal((t.size, 2, k))
+    else:
+        block = np.floor((t - t[0]) / max(noise.dvl_block_s, 1e-9)).astype(np.int64)
+        draws = rng.standard_normal((int(block[-1]) + 1, 2, k))
+        du = noise.dvl_fraction * speed[:, None, None] * draws[block]
+    if "A1" in rows:
+        d1 = _ar1(rng, obs.t_s, noise.ins_position_m, noise.ins_position_tau_s, k)
+        wg[rows["A1"]] = (np.sqrt(problem.w1)[:, None, None] * d1).reshape(2 * n, k)
+    if "A2" in rows:
+        d2 = _ar1(rng, obs.t_s, noise.ins_velocity_m_s, noise.ins_velocity_tau_s, k) + du[obs.sel]
+        wg[rows["A2"]] = (np.sqrt(problem.w2)[:, None, None] * d2).reshape(2 * n, k)
+    if "A3" in rows:
+        # Eq. 10: the integrand holds R_bI (−R_Iv u): its error is R(−ψ)(−δu), integrated per interval
+        cs, sn = np.cos(psi_ping)[:, None], np.sin(psi_ping)[:, None]
+        rot = np.stack([cs * (-du[:, 0]) + sn * (-du[:, 1]), -sn * (-du[:, 0]) + cs * (-du[:, 1])], axis=1)
+        d3 = (search.integrator @ rot.reshape(t.size, 2 * k)).reshape(n - 1, 2, k)
+        wg[rows["A3"]] = (np.sqrt(problem.w3)[:, None, None] * d3).reshape(2 * (n - 1), k)
+    if "A4" in rows:
+        wg[rows["A4"]] = rng.standard_normal((rows["A4"].stop - rows["A4"].start, k))
+    dth = sol.solve_normal(sol.apply_matrix_t(wg))
+    jtj_inv = np.linalg.inv(jac.T @ jac)
+    dc = jtj_inv @ (jac.T @ wg)
+    dth = dth + dtheta @ dc
+    nb = 2 * n
+    db = dth[:nb].reshape(n, 2, k)
+    g = rigid_gauge_basis(sol.sounding_b_m)
+    shape = db.reshape(nb, k) - g @ np.linalg.solve(g.T @ g, g.T @ db.reshape(nb, k))
+    shape = shape.reshape(n, 2, k)
+    blocks = np.einsum("nak,nbk->nab", db, db) / k
+    shape_blocks_ = np.einsum("nak,nbk->nab", shape, shape) / k
+    cov_p = dth[nb:] @ dth[nb:].T / k
+    cov_c = np.zeros((search.basis.n_basis, search.basis.n_basis))
+    cov_c[1:, 1:] = dc @ dc.T / k
+    rows_total = sol.residual.size
+    dof = rows_total - (nb + 2 * sol.control_points_m.shape[0] + jac.shape[1])
+    a_post = float(sol.residual @ sol.residual / dof) if dof > 0 else float("nan")
+    return Covariance(sounding_b_m2=blocks, sounding_shape_b_m2=shape_blocks_, position_control_m2=cov_p,
+                      heading_control_rad2=cov_c, variance_factor=1.0, variance_factor_a_posteriori=a_post)

@@ -203,3 +203,27 @@ def test_robust_fit_rejects_false_pairs_and_keeps_the_flags():
     assert rejected[false].all() and rejected.sum() <= false.size + 2
     assert robust.diagnostics["rejected"]["A4_rejected"] == int(rejected.sum())
     assert dataclasses.replace(robust.config, robust_loss="linear") == method_preset("paper")
+
+
+def test_sampled_covariance_matches_the_analytic_one_for_white_noise():
+    """White noise at the fit's own weights: sampling the linearised estimator reproduces
+    N⁻¹ + D Σ_c Dᵀ to sampling error; the same seed gives the same covariance."""
+    config = method_preset("paper").replace(weighting="sigma", objectives=("A1", "A2", "A4", "A5"),
+                                            sigma_position_m=5.0, sigma_velocity_m_s=0.01,
+                                            sigma_loop_m=0.05, variance_iterations=0)
+    pairs = exact_pairs(NOISY, build_observations(NOISY.survey, 2.0).t_s)
+    _, _, psi_basis, _, _, problem, search, _ = prepare(NOISY.survey, config, pairs)
+    c_free = _outer(search, config, np.zeros(search.n_free)).c_free
+    sol, _ = search.evaluate(c_free)
+    jac, dtheta = search.jacobian_and_dtheta(c_free)
+    analytic = unc.fit_covariance(sol, jac, dtheta, psi_basis.n_basis, "sigma")
+    white = unc.NoiseModel(dvl_model="paper", dvl_fraction=0.0, dvl_block_s=1.0, dvl_scale_sigma=0.0,
+                           dvl_white_m_s=0.0, ins_position_m=5.0, ins_position_tau_s=1e-9,
+                           ins_velocity_m_s=0.01, ins_velocity_tau_s=1e-9)
+    sampled = unc.sampled_covariance(search, c_free, white, samples=3000, seed=1)
+    a = np.trace(analytic.sounding_shape_b_m2, axis1=1, axis2=2)
+    b = np.trace(sampled.sounding_shape_b_m2, axis1=1, axis2=2)
+    assert np.median(np.abs(b / a - 1)) < 0.1
+    assert abs(b.mean() / a.mean() - 1) < 0.05
+    again = unc.sampled_covariance(search, c_free, white, samples=3000, seed=1)
+    assert np.array_equal(again.sounding_shape_b_m2, sampled.sounding_shape_b_m2)
