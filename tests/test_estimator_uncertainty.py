@@ -212,7 +212,7 @@ def test_sampled_covariance_matches_the_analytic_one_for_white_noise():
                                             sigma_position_m=5.0, sigma_velocity_m_s=0.01,
                                             sigma_loop_m=0.05, variance_iterations=0)
     pairs = exact_pairs(NOISY, build_observations(NOISY.survey, 2.0).t_s)
-    _, _, psi_basis, _, _, problem, search, _ = prepare(NOISY.survey, config, pairs)
+    _, _, psi_basis, _, _, _, search, _ = prepare(NOISY.survey, config, pairs)
     c_free = _outer(search, config, np.zeros(search.n_free)).c_free
     sol, _ = search.evaluate(c_free)
     jac, dtheta = search.jacobian_and_dtheta(c_free)
