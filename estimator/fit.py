@@ -130,7 +130,7 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, headin
         refinements += 1
     flags: dict[str, np.ndarray] = {}
     if config.robust_loss != "linear":
-        problem, search, result, flags, irls_notes = _irls(obs, config, problem, search, result, loop)
+        problem, search, result, flags, irls_notes = _irls(obs, config, problem, search, result)
         solves += result.inner_solves
         notes.extend(irls_notes)
     result = dataclasses.replace(result, inner_solves=solves)
@@ -161,8 +161,9 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, headin
 _CHI_MEDIAN = {1: 0.6744897501960817, 2: 1.1774100225154747}
 
 
-def _irls(obs, config: FitConfig, problem, search, result, loop):
-    """Robust losses on A2, A3 (DVL) and A4 (loop pairs) by iteratively reweighted least squares.
+def _irls(obs, config: FitConfig, problem, search, result):
+    """Robust losses on ``config.robust_objectives`` (of A2, A3: DVL; A4: loop pairs; by default A2
+    and A4) by iteratively reweighted least squares.
 
     Each pass takes the rows' residuals whitened by their base weights, divides them by a robust
     scale (the median row norm over that of a χ_d of unit σ: the σ's may be only relative), sets
@@ -226,8 +227,7 @@ def _noise_model(survey: Survey, obs, sol, weights) -> uncertainty.NoiseModel:
     as the fit's σ's (σ_2 less the DVL part it holds) with their residuals' correlation times."""
     dvl = survey.dvl
     interval = float(np.median(np.diff(obs.t_s)))
-    tau = {name: uncertainty.integrated_correlation_s(sol.residual[sol.rows[name]].reshape(-1, 2), interval)
-           for name in ("A1", "A2") if name in sol.rows}
+    tau = _residual_correlation_s(sol, obs)
     frac = dvl.displacement_noise_fraction or 0.0
     s1 = float(np.sqrt(1.0 / np.mean(weights.w1)))
     s2 = float(np.sqrt(1.0 / np.mean(weights.w2)))
@@ -240,6 +240,13 @@ def _noise_model(survey: Survey, obs, sol, weights) -> uncertainty.NoiseModel:
         ins_position_tau_s=tau.get("A1", interval),
         ins_velocity_m_s=float(np.sqrt(max(s2**2 - dvl_part**2, (0.1 * s2) ** 2))),
         ins_velocity_tau_s=tau.get("A2", interval))
+
+
+def _residual_correlation_s(sol, obs) -> dict[str, float]:
+    """Integrated autocorrelation time (s) of the A1 and A2 residuals along the soundings."""
+    interval = float(np.median(np.diff(obs.t_s)))
+    return {name: uncertainty.integrated_correlation_s(sol.residual[sol.rows[name]].reshape(-1, 2), interval)
+            for name in ("A1", "A2") if name in sol.rows}
 
 
 def _fit_variance_components(survey: Survey, config: FitConfig, pairs, start: float,
@@ -356,10 +363,7 @@ def _build_estimate(config, obs: Observations, pos_basis, psi_basis, heading_c, 
         "loop_rate_rad_s": None if loop is None else loop.rate_rad_s,
         "pair_source": None if loop is None else loop.source,
         "sigmas": weights.sigmas, "total_cost": est.total_cost, "screening": obs.screening,
-        "residual_correlation_s": {
-            name: uncertainty.integrated_correlation_s(sol.residual[sol.rows[name]].reshape(-1, 2),
-                                                       float(np.median(np.diff(obs.t_s))))
-            for name in ("A1", "A2") if name in sol.rows},
+        "residual_correlation_s": _residual_correlation_s(sol, obs),
     })
     if cov is not None:
         est.diagnostics["variance_factor"] = cov.variance_factor
