@@ -51,33 +51,52 @@ class Covariance:
 
 def band_inverse_diagonals(chol_band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Diagonal and first sub-diagonal of (L Lᵀ)⁻¹ for L in LAPACK lower band storage
-    (``chol_band[k, j] = L[j + k, j]``), by the Takahashi recursion restricted to the band:
-    for j from the last column back, Z[i, j] = −Σ_k L[k, j] Z[i, k] / L[j, j] (i, k in j+1..j+u) and
-    Z[j, j] = 1/L[j, j]² − Σ_k L[k, j] Z[k, j] / L[j, j]. O(N u²) time, O(u²) extra memory."""
+    (``chol_band[k, j] = L[j + k, j]``, half-bandwidth u), by the block Takahashi recursion.
+
+    In blocks of size s ≥ u, L is block lower bidiagonal (diagonal blocks L_k, sub-diagonal blocks
+    E_k), and Lᵀ Z = L⁻¹ (upper triangle zero) gives, from the last block back,
+    Z_{k+1,k} = −Z_{k+1,k+1} E_k L_k⁻¹ and Z_{k,k} = L_k⁻ᵀ (L_k⁻¹ − E_kᵀ Z_{k+1,k}):
+    O(N s²) time, N/s steps of s × s products."""
     u = chol_band.shape[0] - 1
     size = chol_band.shape[1]
-    band = np.array(chol_band, dtype=np.float64)
+    s = max(u, 1)
+    nblk = -(-size // s)
+    total = nblk * s
+    band = np.zeros((u + 1, total))
+    band[:, :size] = chol_band
     for k in range(1, u + 1):          # entries past the matrix's end are not part of L
         band[k, size - k:] = 0.0
-    diag = np.empty(size)
-    sub = np.zeros(size)
-    window = np.zeros((u + 1, u + 1))  # Z[j:j+u+1, j:j+u+1] (zero-padded past the end)
-    for j in range(size - 1, -1, -1):
-        ljj = band[0, j]
-        if not ljj > 0:
-            raise EstimatorError(f"covariance: Cholesky pivot {j} = {ljj!r} is not > 0")
-        lcol = band[1:, j]
-        inner = window[:u, :u]          # Z[j+1:j+u+1, j+1:j+u+1] before the shift
-        zcol = -(inner @ lcol) / ljj
-        zjj = 1.0 / ljj**2 - float(lcol @ zcol) / ljj
-        new = np.empty_like(window)
-        new[0, 0] = zjj
-        new[1:, 0] = zcol
-        new[0, 1:] = zcol
-        new[1:, 1:] = inner
-        window = new
-        diag[j] = zjj
-        sub[j] = zcol[0] if u > 0 else 0.0
+    band[0, size:] = 1.0               # identity padding
+    a = np.arange(s)
+    rows = np.arange(nblk)[:, None, None] * s + a[None, :, None]
+    cols = np.arange(nblk)[:, None, None] * s + a[None, None, :]
+    off = rows - cols
+    diag_blk = np.where((off >= 0) & (off <= u), band[np.clip(off, 0, u), cols], 0.0)
+    off = rows + s - cols
+    sub_blk = np.where((off >= 0) & (off <= u) & (rows + s < total), band[np.clip(off, 0, u), cols], 0.0)
+    if np.any(np.diagonal(diag_blk, axis1=1, axis2=2) <= 0):
+        j = int(np.argmax(band[0, :size] <= 0))
+        raise EstimatorError(f"covariance: Cholesky pivot {j} = {band[0, j]!r} is not > 0")
+    # every L_k⁻¹ in one batched call (lower triangular, well conditioned: Cholesky blocks)
+    linvs = np.tril(np.linalg.inv(diag_blk))
+    z_diag = np.empty((nblk, s, s))
+    z_sub = np.zeros((nblk, s, s))         # z_sub[k] = Z_{k+1,k}
+    linv = linvs[-1]
+    z = linv.T @ linv
+    z_diag[-1] = z
+    for k in range(nblk - 2, -1, -1):
+        linv = linvs[k]
+        zs = -(z @ sub_blk[k]) @ linv
+        z = linv.T @ (linv - sub_blk[k].T @ zs)
+        z_diag[k], z_sub[k] = z, zs
+    diag = np.diagonal(z_diag, axis1=1, axis2=2).reshape(-1)[:size]
+    sub = np.zeros(total)
+    inner = np.diagonal(z_diag, offset=-1, axis1=1, axis2=2)      # (nblk, s−1): Z[i+1, i] inside
+    sub.reshape(nblk, s)[:, :-1] = inner
+    sub.reshape(nblk, s)[:-1, -1] = z_sub[:-1, 0, -1]              # Z[(k+1)s, (k+1)s − 1]
+    sub = sub[:size]
+    if size:
+        sub[-1] = 0.0
     return diag, sub
 
 
