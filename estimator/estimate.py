@@ -241,25 +241,37 @@ def read_estimate(path: str | Path) -> Estimate:
     path = Path(path)
     if not path.is_file():
         raise EstimatorError(f"estimate file {str(path)!r} does not exist")
-    with xr.open_dataset(path, engine="netcdf4") as ds:
-        ds = ds.load()
+    where = f"estimate file {str(path)!r}"
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            ds = ds.load()
+    except Exception as exc:  # a damaged or foreign file: OSError, ValueError, ... from netCDF4/xarray
+        raise EstimatorError(f"{where} is not a readable NetCDF-4 file "
+                             f"({type(exc).__name__}: {exc})") from exc
     if ds.attrs.get("format") != "iceberg-auv-estimate":
         raise EstimatorError(f"{str(path)!r}: format = {ds.attrs.get('format')!r}, expected "
                              "'iceberg-auv-estimate'")
-    a = {name: np.asarray(ds[name].values) for name in ds.data_vars}
-    return Estimate(
-        config=FitConfig.from_dict(json.loads(ds.attrs["config"])), t_s=a["t_s"],
-        ping_index=a["ping_index"].astype(np.int64), sounding_b_m=a["sounding_b_m"],
-        position_knots_s=a["position_knots_s"], position_degree=int(ds.attrs["position_degree"]),
-        position_control_m=a["position_control_m"], heading_knots_s=a["heading_knots_s"],
-        heading_degree=int(ds.attrs["heading_degree"]), heading_control_rad=a["heading_control_rad"],
-        costs=json.loads(ds.attrs["costs"]), pairs=a["pairs"].reshape(-1, 3),
-        vehicle_t_s=a["vehicle_t_s"], vehicle_pos_b_m=a["vehicle_pos_b_m"],
-        vehicle_yaw_b_rad=a["vehicle_yaw_b_rad"], diagnostics=json.loads(ds.attrs["diagnostics"]),
-        sounding_cov_b_m2=a.get("sounding_cov_b_m2"),
-        sounding_shape_cov_b_m2=a.get("sounding_shape_cov_b_m2"),
-        position_control_cov_m2=a.get("position_control_cov_m2"),
-        heading_control_cov_rad2=a.get("heading_control_cov_rad2"),
-        flags={name[5:]: (a[name].astype(bool) if name.endswith("_rejected") else a[name])
-               for name in a if name.startswith("flag_")},
-    )
+    try:
+        a = {name: np.asarray(ds[name].values) for name in ds.data_vars}
+        return Estimate(
+            config=FitConfig.from_dict(json.loads(ds.attrs["config"])), t_s=a["t_s"],
+            ping_index=a["ping_index"].astype(np.int64), sounding_b_m=a["sounding_b_m"],
+            position_knots_s=a["position_knots_s"], position_degree=int(ds.attrs["position_degree"]),
+            position_control_m=a["position_control_m"], heading_knots_s=a["heading_knots_s"],
+            heading_degree=int(ds.attrs["heading_degree"]), heading_control_rad=a["heading_control_rad"],
+            costs=json.loads(ds.attrs["costs"]), pairs=a["pairs"].reshape(-1, 3),
+            vehicle_t_s=a["vehicle_t_s"], vehicle_pos_b_m=a["vehicle_pos_b_m"],
+            vehicle_yaw_b_rad=a["vehicle_yaw_b_rad"], diagnostics=json.loads(ds.attrs["diagnostics"]),
+            sounding_cov_b_m2=a.get("sounding_cov_b_m2"),
+            sounding_shape_cov_b_m2=a.get("sounding_shape_cov_b_m2"),
+            position_control_cov_m2=a.get("position_control_cov_m2"),
+            heading_control_cov_rad2=a.get("heading_control_cov_rad2"),
+            flags={name[5:]: (a[name].astype(bool) if name.endswith("_rejected") else a[name])
+                   for name in a if name.startswith("flag_")},
+        )
+    except EstimatorError as exc:
+        raise EstimatorError(f"{where}: {exc}") from exc
+    except KeyError as exc:
+        raise EstimatorError(f"{where}: variable or attribute {exc} is missing") from exc
+    except Exception as exc:  # a wrong type or shape, bad JSON in an attribute, ...
+        raise EstimatorError(f"{where} is malformed ({type(exc).__name__}: {exc})") from exc

@@ -42,8 +42,6 @@ pairs of times (t_late_s, t_early_s) at which the DVL saw the same ice, late pas
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -52,6 +50,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from estimator.errors import SurveyError
+from estimator.netcdf_read import _reading, check_format, open_netcdf, read_attrs, read_variable
 
 FORMAT_NAME = "iceberg-auv-survey"
 FORMAT_VERSION = "1"
@@ -467,218 +466,8 @@ def read_survey(path: str | Path) -> Survey:
             raise SurveyError(f"{where}: cannot be read ({type(exc).__name__}: {exc})") from exc
 
 
-# ---- NetCDF reading helpers (shared with icesim.survey.read_truth) -----------------------------
-_UNIT_SPELLINGS: dict[str, frozenset[str]] = {
-    "m": frozenset({"m", "meter", "meters", "metre", "metres"}),
-    "s": frozenset({"s", "sec", "second", "seconds"}),
-    "m s-1": frozenset({"m s-1", "m/s", "m s^-1", "m.s-1", "m s**-1"}),
-    "rad s-1": frozenset({"rad s-1", "rad/s", "rad s^-1", "rad.s-1"}),
-    "rad": frozenset({"rad", "radian", "radians"}),
-}
-"""Accepted spellings of the units in the layout; any other spelling (e.g. "mm", "deg") is an error."""
-
-_MAX_PACKING_RATIO = 1100
-"""Upper bound on the ratio of a compressed variable's data to the file size (deflate's limit is
-~1032:1). A variable declaring more (a damaged dimension) is rejected before anything is read."""
-
-
-@contextmanager
-def open_netcdf(path: str | Path, what: str = "survey file") -> Iterator[Any]:
-    """Open ``path`` read-only as a ``netCDF4.Dataset`` and close it on leaving, whatever happens.
-    SurveyError (naming ``what`` and the path) if it does not exist or cannot be opened."""
-    import netCDF4
-
-    path = Path(path)
-    where = f"{what} {str(path)!r}"
-    if not path.is_file():
-        raise SurveyError(f"{where} does not exist")
-    with _reading(where):
-        _check_hdf5_global_heaps(path, where)
-    try:
-        ds = netCDF4.Dataset(path, "r")
-    except Exception as exc:  # netCDF-C/HDF5 report damaged or foreign files as OSError, others
-        raise SurveyError(f"{where} is not a readable NetCDF-4 file ({type(exc).__name__}: {exc})") from exc
-    try:
-        yield ds
-    except BaseException:
-        with suppress(Exception):
-            ds.close()
-        raise
-    else:
-        try:
-            ds.close()
-        except Exception as exc:
-            raise SurveyError(f"{where} could not be closed ({type(exc).__name__}: {exc})") from exc
-
-
-_GCOL = b"GCOL"
-
-
-def _check_hdf5_global_heaps(path: Path, where: str) -> None:
-    """Reject a file holding a damaged HDF5 global heap collection ("GCOL") on which the HDF5
-    library would loop forever while opening it.
-
-    HDF5 (as bundled with netCDF4) walks a collection's objects by their stored sizes, without a
-    checksum: an object of stored size 0 (e.g. a zeroed block) never advances the walk, and netCDF
-    reads these collections (dimension lists, variable-length strings) as it opens the file. So the
-    objects of each collection are walked here first, the way HDF5 does, and a walk that would not
-    advance or would leave the collection raises SurveyError. A candidate is a collection only if
-    its version is 1 and its reserved bytes are 0 (a stray "GCOL" in raw data hardly ever is).
-    """
-    import mmap
-
-    size = path.stat().st_size
-    if size == 0:
-        raise SurveyError(f"{where} is empty (0 bytes); not a NetCDF-4 file")
-    with path.open("rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
-        if buf[:8] != b"\x89HDF\r\n\x1a\n":
-            return  # not HDF5 at offset 0 (netCDF-3 or foreign): the library's open rejects it
-        # size of lengths (bytes): superblock v0/v1 at byte 14, v2/v3 at byte 10
-        n_len = buf[14] if buf[8] in (0, 1) and size > 14 else (buf[10] if size > 10 else 8)
-        if n_len not in (2, 4, 8, 16):
-            return  # a damaged superblock: the library rejects it
-        head = 8 + n_len              # signature, version, 3 reserved, collection size
-        obj_head = 8 + n_len          # index (2), references (2), reserved (4), object size
-        at = buf.find(_GCOL)
-        while at >= 0:
-            if at + head <= size and buf[at + 4] == 1 and buf[at + 5:at + 8] == b"\0\0\0":
-                length = int.from_bytes(buf[at + 8:at + head], "little")
-                end = at + length
-                if length < head or end > size:
-                    raise SurveyError(f"{where}: HDF5 global heap collection at byte {at} declares "
-                                      f"{length} bytes, beyond the file's {size}; the file is damaged")
-                p = at + head
-                while p < end and p + obj_head <= end:
-                    index = int.from_bytes(buf[p:p + 2], "little")
-                    obj_size = int.from_bytes(buf[p + 8:p + obj_head], "little")
-                    need = obj_head + -(-obj_size // 8) * 8 if index > 0 else obj_size
-                    if need == 0 or p + need > end:
-                        raise SurveyError(
-                            f"{where}: HDF5 global heap collection at byte {at} has a damaged object "
-                            f"(index {index}, size {obj_size}) at byte {p}; the file is damaged")
-                    p += need
-            at = buf.find(_GCOL, at + 1)
-
-
-@contextmanager
-def _reading(what: str) -> Iterator[None]:
-    """Let SurveyError through; turn any other exception into a SurveyError about ``what``."""
-    try:
-        yield
-    except SurveyError:
-        raise
-    except Exception as exc:
-        raise SurveyError(f"{what} cannot be read ({type(exc).__name__}: {exc})") from exc
-
-
-def attr_value(value: Any) -> Any:
-    """A NetCDF attribute as a Python value: numpy scalars and 1-element arrays become Python
-    scalars, longer arrays stay arrays, strings stay strings."""
-    if isinstance(value, np.ndarray):
-        return value.reshape(()).item() if value.size == 1 else value
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
-def read_attrs(obj: Any, what: str) -> dict[str, Any]:
-    """All attributes of a netCDF4 Dataset/Group/Variable, via :func:`attr_value`."""
-    with _reading(f"{what} attributes"):
-        return {str(name): attr_value(obj.getncattr(name)) for name in obj.ncattrs()}
-
-
-def check_units(label: str, units: Any, expected: str) -> None:
-    """Raise SurveyError unless ``units`` is None (absent) or a spelling of ``expected``."""
-    if units is None:
-        return
-    if not isinstance(units, str):
-        raise SurveyError(f"{label} has units = {units!r} ({type(units).__name__}); expected the string "
-                          f"{expected!r}")
-    if units.strip() not in _UNIT_SPELLINGS.get(expected, frozenset({expected})):
-        raise SurveyError(f"{label} has units {units!r}, expected {expected!r}")
-
-
-def read_variable(var: Any, label: str, *, ndim: int, units: str | None, file_size: int,
-                  as_float: bool = True) -> np.ndarray:
-    """Read a numeric netCDF4 variable with checks, naming it ``label`` in every error.
-
-    Checks the data type (real: float or integer), the number of dimensions and the ``units``
-    (against ``units`` unless it is None), and that the declared size fits the file, before
-    reading. CF decoding: ``_FillValue``/``missing_value`` → NaN and ``scale_factor``/``add_offset``
-    (both imply float64). ``as_float`` converts to float64; otherwise the stored dtype is kept.
-    """
-    with _reading(label):
-        dtype = var.dtype
-        if not isinstance(dtype, np.dtype) or dtype.kind not in "fiu":
-            name = getattr(dtype, "__name__", None) or str(getattr(var, "datatype", dtype))
-            raise SurveyError(f"{label} has data type {name}; a real number type (float or integer) "
-                              "is expected")
-        if var.ndim != ndim:
-            raise SurveyError(f"{label} has {var.ndim} dimension(s) {tuple(var.dimensions)}, shape "
-                              f"{tuple(var.shape)}; expected {ndim}")
-        attrs = read_attrs(var, label)
-        if units is not None:
-            check_units(label, attrs.get("units"), units)
-        filters = var.filters() or {}
-        packed = any(filters.get(k) for k in ("zlib", "szip", "zstd", "bzip2", "blosc"))
-        stored = int(np.prod(var.shape, dtype=np.float64)) * dtype.itemsize
-        limit = file_size * (_MAX_PACKING_RATIO if packed else 1) + 4096
-        if stored > limit:
-            raise SurveyError(f"{label} declares shape {tuple(var.shape)} ({stored} bytes), more than a file "
-                              f"of {file_size} bytes can hold; the file is damaged")
-        var.set_auto_maskandscale(False)
-        raw = np.asarray(var[...])
-        if raw.dtype.kind not in "fiu":
-            raise SurveyError(f"{label} read as data type {raw.dtype}; a real number type is expected")
-        missing = np.zeros(raw.shape, dtype=bool)
-        for key in ("_FillValue", "missing_value"):
-            if key in attrs:
-                fill = np.asarray(attrs[key])
-                if fill.dtype.kind not in "fiu":
-                    raise SurveyError(f"{label} has {key} = {attrs[key]!r}; a number is expected")
-                missing |= np.isin(raw, fill.ravel())
-        scale, offset = attrs.get("scale_factor"), attrs.get("add_offset")
-        for key, value in (("scale_factor", scale), ("add_offset", offset)):
-            if value is not None and (isinstance(value, bool | str | np.ndarray)
-                                      or not np.isfinite(value)):
-                raise SurveyError(f"{label} has {key} = {value!r}; a finite number is expected")
-        if not (as_float or missing.any() or scale is not None or offset is not None):
-            return np.array(raw)
-        data = np.array(raw, dtype=np.float64)
-        if scale is not None:
-            data *= scale
-        if offset is not None:
-            data += offset
-        data[missing] = np.nan
-        return data
-
-
-def check_format(ds: Any, name: str, version: str | None) -> dict[str, Any]:
-    """The root attributes, after checking ``format == name`` and (unless ``version`` is None)
-    ``format_version == version`` (an integer or a string of digits)."""
-    root = read_attrs(ds, "root")
-    fmt = root.get("format")
-    if fmt != name:
-        what = "no root attribute 'format'" if "format" not in root else f"root attribute format = {fmt!r}"
-        raise SurveyError(f"{what}; expected {name!r} (not a file of this layout)")
-    if version is not None:
-        got = root.get("format_version")
-        if "format_version" not in root:
-            raise SurveyError(f"no root attribute 'format_version'; expected {version!r}")
-        integer = isinstance(got, str | int | np.integer) and not isinstance(got, bool)
-        text = str(got).strip() if integer else ""
-        if not (text.isascii() and text.isdigit()):
-            raise SurveyError(f"root attribute format_version = {got!r} is not a version number; "
-                              f"expected {version!r}")
-        if int(text) > int(version):
-            raise SurveyError(f"root attribute format_version = {got!r} is newer than this reader, which "
-                              f"reads format_version {version!r}; upgrade the package")
-        if int(text) != int(version):
-            raise SurveyError(f"root attribute format_version = {got!r} is unknown; expected {version!r}")
-    return root
-
-
 _OPTIONAL_VARS = frozenset({("nav", "pos_raw_ned_m"), ("nav", "gps_t_s"), ("nav", "gps_pos_ned_m")})
+"""Variables of the layout that a file may leave out."""
 
 
 def _survey_from_netcdf(ds: Any, file_size: int) -> Survey:
