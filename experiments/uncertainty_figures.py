@@ -3,10 +3,10 @@
     python -m experiments.uncertainty_figures --seed 0 --method paper --out reports/uncertainty
 
 Panel (a): the b-frame map with the 1-σ ellipses of the shape covariance (rigid gauge removed,
-``Estimate.sounding_shape_cov_b_m2``) every k-th sounding, drawn ``--exaggerate`` times larger, and
-coloured by the 1-σ radius. Panel (b): along the mission, the aligned error |e_i| against truth and
-the predicted 1-σ radius √trace Σ_i. Panel (c): heading error against truth (gauge removed) with the
-±2σ band from the heading covariance.
+``Estimate.sounding_shape_cov_b_m2``) at about 60 evenly spaced soundings, drawn ``--exaggerate``
+times larger and coloured by the 1-σ radius. Panel (b): along the mission, the aligned error |e_i|
+against truth and the predicted 1-σ radius √trace Σ_i. Panel (c): heading error against truth
+(gauge removed) with the ±2σ band from the heading covariance.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 
-def figure(estimate, truth, exaggerate: float = 20.0, every: int = 25):
+def figure(estimate, truth, exaggerate: float = 50.0, ellipses: int = 60):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -39,6 +39,7 @@ def figure(estimate, truth, exaggerate: float = 20.0, every: int = 25):
     grid = fig.add_gridspec(2, 2, width_ratios=[1.1, 1])
     ax = fig.add_subplot(grid[:, 0])
     ax.plot(true_xy[:, 1], true_xy[:, 0], color="0.6", lw=0.8, label="true soundings")
+    every = max(1, estimate.n // ellipses)
     idx = np.arange(0, estimate.n, every)
     # ellipse axes in (east, north) plot coordinates, rotated with the alignment
     major = 2 * exaggerate * np.sqrt(vals[idx, 1])
@@ -90,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", default="paper")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--method", default="paper")
-    parser.add_argument("--exaggerate", type=float, default=20.0)
+    parser.add_argument("--exaggerate", type=float, default=50.0)
     parser.add_argument("--out", type=Path, default=Path("reports/uncertainty"))
     args = parser.parse_args(argv)
     from estimator import fit
