@@ -362,6 +362,8 @@ def _build_estimate(config, obs: Observations, pos_basis, psi_basis, heading_c, 
         "loop_gap_max_m": float(gaps.max()) if gaps.size else float("nan"),
         "loop_rate_rad_s": None if loop is None else loop.rate_rad_s,
         "pair_source": None if loop is None else loop.source,
+        "pair_record_index": (None if loop is None or loop.record_index is None
+                              else loop.record_index.tolist()),
         "sigmas": weights.sigmas, "total_cost": est.total_cost, "screening": obs.screening,
         "residual_correlation_s": _residual_correlation_s(sol, obs),
     })

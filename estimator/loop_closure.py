@@ -43,6 +43,7 @@ class LoopPairs:
     rate_rad_s: float
     source: str
     track_b_m: np.ndarray | None = None   # (n, 2) the DVL-only track the pairs were found on
+    record_index: np.ndarray | None = None  # "survey" source: each pair's row in survey.loop_closure
 
     @property
     def size(self) -> int:
@@ -326,10 +327,11 @@ def survey_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None 
     k = np.where(t_late - t[right - 1] <= t[right] - t_late, right - 1, right)
     t_e = t_early + (t[k] - t_late)
     j = np.searchsorted(t, t_e, side="right") - 1
+    record = np.arange(times.shape[0])
     ok = (j >= 0) & (j < t.size - 1) & (t_late >= t[0]) & (t_late <= t[-1])
-    k, j, t_e = k[ok], j[ok], t_e[ok]
+    k, j, t_e, record = k[ok], j[ok], t_e[ok], record[ok]
     ok = (k != j) & (k != j + 1)
-    k, j, t_e = k[ok], j[ok], t_e[ok]
+    k, j, t_e, record = k[ok], j[ok], t_e[ok], record[ok]
     if k.size == 0:
         raise EstimatorError("survey.loop_closure: no detection falls inside the soundings' span")
     alpha = np.clip((t_e - t[j]) / (t[j + 1] - t[j]), 0.0, 1.0)
@@ -340,7 +342,7 @@ def survey_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None 
 
     rate = _rate_closing_pairs(gap, config, np.median)
     return LoopPairs(k=k.astype(np.int64), j=j.astype(np.int64), alpha=alpha, distance_m=gap(rate),
-                     rate_rad_s=rate, source="survey")
+                     rate_rad_s=rate, source="survey", record_index=record)
 
 
 register_pair_source("track", track_pairs)

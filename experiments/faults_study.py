@@ -34,6 +34,7 @@ DIRTY_TIME = {"faults.dvl_sentinel_fraction": 0.02, "faults.duplicate_fraction":
               "faults.dvl_dropout_mode": "lock_loss"}
 LOOPS = {"faults.loop_closures": True}
 FALSE_LOOPS = {"faults.loop_closures": True, "faults.false_pair_fraction": 0.1}
+DENSE = {"faults.loop_closure_spacing_s": 2.0}   # ≈ 65 detections over the overlap instead of ≈ 13
 
 CASES: dict[str, dict[str, Any]] = {
     "paper": {"method": "paper"},
@@ -59,6 +60,10 @@ CASES: dict[str, dict[str, Any]] = {
                            "scenario_overrides": FALSE_LOOPS},
     "plain_loops_false": {"method": "paper", "method_overrides": {"pair_source": "survey"},
                           "scenario_overrides": FALSE_LOOPS},
+    "robust_loops_clean_dense": {"method": "paper", "method_overrides": ROBUST | {"pair_source": "survey"},
+                                 "scenario_overrides": LOOPS | DENSE},
+    "robust_loops_false_dense": {"method": "paper", "method_overrides": ROBUST | {"pair_source": "survey"},
+                                 "scenario_overrides": FALSE_LOOPS | DENSE},
 }
 NEES_CASE = "full"
 
@@ -75,6 +80,8 @@ RATIOS = [
     ("one 60 s dropout, without screening or bridging / clean", "plain_dropout", "plain_clean", None),
     ("10 % false loop pairs, robust / clean pairs", "robust_loops_false", "robust_loops_clean", 1.20),
     ("10 % false loop pairs, non-robust / clean pairs", "plain_loops_false", "robust_loops_clean", None),
+    ("10 % false loop pairs, 2 s detection spacing, robust / clean pairs", "robust_loops_false_dense",
+     "robust_loops_clean_dense", 1.20),
     ("sentinels + duplicated + jittered times + lock loss / clean", "robust_sentinels_dups",
      "robust_clean", None),
 ]
@@ -142,6 +149,17 @@ def summary_markdown(rows: list[dict], seeds: int) -> str:
         req = "reported" if bound is None else f"<= {bound}"
         holds = "" if bound is None else ("yes" if ratio <= bound else "NO")
         lines.append(f"| {label} | {ratio:.3f} | {req} | {holds} |")
+    flagged = [(case, [r for r in by.get(case, []) if r["status"] == "ok" and r["seed"] < seeds
+                       and r.get("n_false_pairs") is not None]) for case in CASES]
+    flagged = [(case, group) for case, group in flagged if group]
+    if flagged:
+        lines += ["", "| case (survey loop closures) | pairs in the fits | false | false rejected | "
+                  "true rejected |", "|---|---|---|---|---|"]
+        for case, group in flagged:
+            total = {key: sum(int(r.get(key) or 0) for r in group) for key in (
+                "n_pairs", "n_false_pairs", "n_false_pairs_rejected", "n_true_pairs_rejected")}
+            lines.append(f"| {case} | {total['n_pairs']} | {total['n_false_pairs']} | "
+                         f"{total['n_false_pairs_rejected']} | {total['n_true_pairs_rejected']} |")
     nees = [r["nees_mean"] for r in by.get(NEES_CASE, []) if r["status"] == "ok"
             and r.get("nees_mean") is not None]
     if nees:

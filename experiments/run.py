@@ -132,12 +132,32 @@ def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
         row["n_bridged_gaps"] = len(screening.get("bridged_gaps_s", ()))
         for name, count in (diagnostics.get("rejected") or {}).items():
             row[f"n_{name}"] = count
+        row.update(_false_pair_counts(estimate, truth))
         row["warnings"] = "; ".join(map(str, diagnostics.get("warnings", ())))
         row["status"] = "ok"
     except Exception as exc:  # a failed run is a result, not a crash
         row["status"] = "error"
         row["error"] = f"{type(exc).__name__}: {exc}"
     return row
+
+
+def _false_pair_counts(estimate, truth) -> dict[str, int]:
+    """For survey loop closures: how many of the fit's pairs the truth marks false, and how many of
+    those and of the true ones the robust loss rejected (``estimate.flags["A4_rejected"]``)."""
+    import numpy as np
+
+    record = estimate.diagnostics.get("pair_record_index")
+    false = getattr(truth, "loop_closure_false", None)
+    if record is None or false is None or np.size(false) == 0:
+        return {}
+    is_false = np.asarray(false, dtype=bool)[np.asarray(record, dtype=int)]
+    out = {"n_false_pairs": int(is_false.sum())}
+    rejected = estimate.flags.get("A4_rejected")
+    if rejected is not None:
+        rejected = np.asarray(rejected, dtype=bool)
+        out["n_false_pairs_rejected"] = int((rejected & is_false).sum())
+        out["n_true_pairs_rejected"] = int((rejected & ~is_false).sum())
+    return out
 
 
 def json_safe(row: Mapping[str, Any]) -> dict[str, Any]:
