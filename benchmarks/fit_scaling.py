@@ -57,7 +57,9 @@ def scenario(n: int):
     syn = make_survey(a_m=600.0, b_m=350.0, standoff_m=30.0, loop_period_s=LOOP_S,
                       overlap_fraction=OVERLAP, dvl_rate_hz=rate_hz, nav_error_m=5.0,
                       dvl_vel_noise_m_s=0.005, seed=1)
-    config = method_preset("paper").replace(sounding_interval_s=0.5 / rate_hz, pair_source="track")
+    # the fit as issue 8 times it: no covariance (timed separately, "with covariance")
+    config = method_preset("paper").replace(sounding_interval_s=0.5 / rate_hz, pair_source="track",
+                                            covariance=False)
     return syn, config
 
 
@@ -114,6 +116,7 @@ def worker_time(n: int, repeat: int) -> dict:
 
     t_fit = _median_time(whole, repeat)
     est = fits[-1]
+    t_fit_cov = _median_time(lambda: fit(syn.survey, config.replace(covariance=True)), repeat)
     from estimator import structured
 
     # count factorisations (one per outer evaluation) and Jacobians (one per Gauss–Newton/LM
@@ -125,9 +128,9 @@ def worker_time(n: int, repeat: int) -> dict:
         counted["factor"] += 1
         return factor(self, *args)
 
-    def counting_jacobian(*args):
+    def counting_jacobian(*args, **kwargs):
         counted["jacobian"] += 1
-        return jacobian(*args)
+        return jacobian(*args, **kwargs)
 
     structured.Structure.factor, inner_mod.heading_jacobian = counting_factor, counting_jacobian
     try:
@@ -140,7 +143,7 @@ def worker_time(n: int, repeat: int) -> dict:
         t_fit_oracle = time.perf_counter() - start
     return {"n": obs.n, "bandwidth": inner_mod.structure(problem).bandwidth,
             "structure_s": t_structure, "inner_s": t_inner, "generic_s": t_generic, "pinv_s": t_pinv,
-            "fit_s": t_fit, "fit_oracle_s": t_fit_oracle,
+            "fit_s": t_fit, "fit_cov_s": t_fit_cov, "fit_oracle_s": t_fit_oracle,
             "inner_dtheta_m": inner_dtheta,
             "map_diff_m": float(np.abs(est.sounding_b_m - ref.sounding_b_m).max()),
             "cost_rel": abs(est.total_cost - ref.total_cost) / ref.total_cost,
@@ -179,16 +182,17 @@ def table(rows: list[dict]) -> str:
     import numpy as np
 
     lines = ["| n | structured inner (s) | generic inner (s) | generic / structured | dense pinv Eq. 17 (s) "
-             "| pinv / structured | whole fit (s) | oracle fit (s) | factorisations / Jacobians per fit "
+             "| pinv / structured | whole fit (s) | with covariance (s) | oracle fit (s) "
+             "| factorisations / Jacobians per fit "
              "| peak RSS (MB) | max Δmap (m) | Δcost (rel) |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         has_pinv = np.isfinite(r["pinv_s"])
         pinv = f"{r['pinv_s']:.3f}" if has_pinv else "—"
         ratio = f"{r['pinv_s'] / r['inner_s']:.0f}×" if has_pinv else "—"
         lines.append(
             f"| {r['n']} | {r['inner_s']:.4f} | {r['generic_s']:.4f} | {r['generic_s'] / r['inner_s']:.1f}× "
-            f"| {pinv} | {ratio} | {r['fit_s']:.3f} | {r['fit_oracle_s']:.3f} "
+            f"| {pinv} | {ratio} | {r['fit_s']:.3f} | {r['fit_cov_s']:.3f} | {r['fit_oracle_s']:.3f} "
             f"| {r['factorisations']} / {r['jacobians']} | {r['peak_rss_mb']:.0f} "
             f"| {r['map_diff_m']:.1e} | {r['cost_rel']:.1e} |")
     n = np.array([r["n"] for r in rows], dtype=float)
