@@ -257,3 +257,17 @@ def check_format(ds: Any, name: str, version: str | None) -> dict[str, Any]:
         if int(text) != int(version):
             raise SurveyError(f"root attribute format_version = {got!r} is unknown; expected {version!r}")
     return root
+
+
+def read_netcdf(path: str | Path, what: str, parse) -> Any:
+    """``parse(dataset, file_size)`` on ``path`` opened by :func:`open_netcdf`; a SurveyError gets
+    ``what`` and the path in front, any other exception becomes one (the declared error class)."""
+    path = Path(path)
+    where = f"{what} {str(path)!r}"
+    with open_netcdf(path, what) as ds:
+        try:
+            return parse(ds, path.stat().st_size)
+        except SurveyError as exc:
+            raise SurveyError(f"{where}: {exc}") from exc
+        except Exception as exc:  # a bug or an exotic failure: still the declared error class
+            raise SurveyError(f"{where}: cannot be read ({type(exc).__name__}: {exc})") from exc

@@ -50,7 +50,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from estimator.errors import SurveyError
-from estimator.netcdf_read import _reading, check_format, open_netcdf, read_attrs, read_variable
+from estimator.netcdf_read import _reading, check_format, read_attrs, read_netcdf, read_variable
 
 FORMAT_NAME = "iceberg-auv-survey"
 FORMAT_VERSION = "1"
@@ -455,15 +455,7 @@ def read_survey(path: str | Path) -> Survey:
     Values equal to a variable's ``_FillValue`` or ``missing_value`` read as NaN, and
     ``scale_factor``/``add_offset`` are applied (CF packing).
     """
-    path = Path(path)
-    where = f"survey file {str(path)!r}"
-    with open_netcdf(path, "survey file") as ds:
-        try:
-            return _survey_from_netcdf(ds, path.stat().st_size)
-        except SurveyError as exc:
-            raise SurveyError(f"{where}: {exc}") from exc
-        except Exception as exc:  # a bug or an exotic failure: still the declared error class
-            raise SurveyError(f"{where}: cannot be read ({type(exc).__name__}: {exc})") from exc
+    return read_netcdf(path, "survey file", _survey_from_netcdf)
 
 
 _OPTIONAL_VARS = frozenset({("nav", "pos_raw_ned_m"), ("nav", "gps_t_s"), ("nav", "gps_pos_ned_m")})

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from estimator.errors import SurveyError
-from estimator.netcdf_read import check_format, open_netcdf, read_variable
+from estimator.netcdf_read import check_format, read_netcdf, read_variable
 from estimator.survey import Survey, read_survey, write_survey
 
 __all__ = ["Survey", "Truth", "read_survey", "read_truth", "truth_path_for", "write_survey",
@@ -152,15 +152,7 @@ def read_truth(path: str | Path) -> Truth:
     those added after the first format, which default to "no faults"), and a variable of the wrong
     number of dimensions, data type or ``units``.
     """
-    path = Path(path)
-    where = f"truth file {str(path)!r}"
-    with open_netcdf(path, "truth file") as ds:
-        try:
-            return _truth_from_netcdf(ds, path.stat().st_size)
-        except SurveyError as exc:
-            raise SurveyError(f"{where}: {exc}") from exc
-        except Exception as exc:
-            raise SurveyError(f"{where}: cannot be read ({type(exc).__name__}: {exc})") from exc
+    return read_netcdf(path, "truth file", _truth_from_netcdf)
 
 
 def _truth_from_netcdf(ds: Any, file_size: int) -> Truth:
