@@ -44,6 +44,8 @@ CASES: dict[str, dict[str, Any]] = {
     "full_floor_nav_off": {"method": "full", "known_heading": True,
                            "scenario_overrides": {"nav.noise_enabled": False}},
     "matched": {"method": "matched"},
+    # the consistency check where the noise model is complete: the DVL's stated noise only
+    "full_nav_off": {"method": "full", "scenario_overrides": {"nav.noise_enabled": False}},
     "full_physical": {"method": "full", "scenario": "paper-physical"},
     "full_physical_floor": {"method": "full", "scenario": "paper-physical", "known_heading": True},
     "robust_clean": {"method": "paper", "method_overrides": ROBUST},
@@ -136,13 +138,18 @@ def summary_markdown(rows: list[dict], seeds: int) -> str:
                 and (limit is None or r["seed"] < limit)]
         return float(np.median(vals)) if vals else float("nan")
 
-    lines = ["| case | runs ok | median rms_warp_m | median predicted_rms_m | median NEES (dof 2) |",
+    def mean(case: str, key: str) -> float:
+        vals = [r[key] for r in by.get(case, []) if r["status"] == "ok" and r.get(key) is not None
+                and r["seed"] < seeds]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    lines = ["| case | runs ok | median rms_warp_m | median predicted_rms_m | NEES (dof 2): median, mean |",
              "|---|---|---|---|---|"]
     for case in CASES:
         group = [r for r in by.get(case, []) if r["seed"] < seeds]
         ok = sum(r["status"] == "ok" for r in group)
         lines.append(f"| {case} | {ok}/{len(group)} | {med(case):.3f} | {med(case, 'predicted_rms_m'):.3f} "
-                     f"| {med(case, 'nees_mean'):.2f} |")
+                     f"| {med(case, 'nees_mean'):.2f}, {mean(case, 'nees_mean'):.2f} |")
     lines += ["", "| comparison (medians) | ratio | requirement | holds |", "|---|---|---|---|"]
     for label, case, ref, bound in RATIOS:
         ratio = med(case) / med(ref)
