@@ -135,3 +135,14 @@ def rigid_rms(est_xy: np.ndarray, true_xy: np.ndarray) -> float:
     rot = vt.T @ np.diag([1.0, d]) @ u.T
     res = (est_xy - mu_e) @ rot.T + mu_t - true_xy
     return float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
+
+
+def assert_records_equal(a, b) -> None:
+    """Every field of two dataclass records is equal; arrays exactly (dtype too, NaN equal to NaN)."""
+    assert a is not None and b is not None
+    for name in a.__dataclass_fields__:
+        x, y = getattr(a, name), getattr(b, name)
+        if isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True), name
+        else:
+            assert x == y, name

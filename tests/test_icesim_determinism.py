@@ -2,6 +2,7 @@
 others unchanged."""
 
 import numpy as np
+from synthetic import assert_records_equal
 
 from icesim import simulate
 from icesim.scenario import preset
@@ -9,31 +10,22 @@ from icesim.scenario import preset
 SC = preset("small").with_overrides({"multibeam.n_beams": 8})
 
 
-def _same_record(a, b):
-    for name in a.__dataclass_fields__:
-        x, y = getattr(a, name), getattr(b, name)
-        if isinstance(x, np.ndarray):
-            assert np.array_equal(x, y, equal_nan=True), name
-        else:
-            assert x == y, name
-
-
 def test_same_seed_same_arrays_and_streams_are_independent():
     s1, t1 = simulate(SC, 4)
     s2, t2 = simulate(SC, 4)
     for rec in ("nav", "dvl", "multibeam"):
-        _same_record(getattr(s1, rec), getattr(s2, rec))
-    _same_record(t1, t2)
+        assert_records_equal(getattr(s1, rec), getattr(s2, rec))
+    assert_records_equal(t1, t2)
 
     quiet_mb, _ = simulate(SC.with_overrides({"multibeam.noise_enabled": False}), 4)
-    _same_record(s1.dvl, quiet_mb.dvl)
-    _same_record(s1.nav, quiet_mb.nav)
+    assert_records_equal(s1.dvl, quiet_mb.dvl)
+    assert_records_equal(s1.nav, quiet_mb.nav)
     assert not np.array_equal(s1.multibeam.range_m, quiet_mb.multibeam.range_m, equal_nan=True)
 
     no_mb, _ = simulate(SC.with_overrides({"multibeam.enabled": False}), 4)
     assert no_mb.multibeam is None
-    _same_record(s1.dvl, no_mb.dvl)
-    _same_record(s1.nav, no_mb.nav)
+    assert_records_equal(s1.dvl, no_mb.dvl)
+    assert_records_equal(s1.nav, no_mb.nav)
 
     other, _ = simulate(SC, 5)
     assert not np.array_equal(s1.dvl.vel_v_m_s, other.dvl.vel_v_m_s)

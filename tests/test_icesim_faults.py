@@ -6,6 +6,7 @@ import functools
 
 import numpy as np
 import pytest
+from synthetic import assert_records_equal
 
 from estimator.survey import (
     DVL_SENTINELS,
@@ -39,22 +40,12 @@ def run(overrides: dict | None = None, *, noise_free: bool = True, seed: int = S
     return _run(tuple(sorted(items)), noise_free, seed)
 
 
-def _same_record(a, b):
-    assert a is not None and b is not None
-    for name in a.__dataclass_fields__:
-        x, y = getattr(a, name), getattr(b, name)
-        if isinstance(x, np.ndarray):
-            assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True), name
-        else:
-            assert x == y, name
-
-
 def _same_survey(a, b):
     for rec in ("nav", "dvl", "multibeam"):
-        _same_record(getattr(a, rec), getattr(b, rec))
+        assert_records_equal(getattr(a, rec), getattr(b, rec))
     assert (a.loop_closure is None) == (b.loop_closure is None)
     if a.loop_closure is not None:
-        _same_record(a.loop_closure, b.loop_closure)
+        assert_records_equal(a.loop_closure, b.loop_closure)
     assert a.attrs == b.attrs
 
 
@@ -78,13 +69,13 @@ def test_faults_off_is_bit_identical_to_a_scenario_without_a_faults_table():
 def test_one_fault_leaves_the_other_records_and_faults_unchanged():
     base, _ = run(noise_free=False)
     spiked, _ = run({"faults.multibeam_spike_fraction": 0.1}, noise_free=False)
-    _same_record(base.dvl, spiked.dvl)
-    _same_record(base.nav, spiked.nav)
+    assert_records_equal(base.dvl, spiked.dvl)
+    assert_records_equal(base.nav, spiked.nav)
     assert not np.array_equal(base.multibeam.range_m, spiked.multibeam.range_m, equal_nan=True)
     dvl_faulted, _ = run({"faults.dvl_outlier_fraction": 0.05, "faults.time_jitter_s": 0.01},
                          noise_free=False)
-    _same_record(base.multibeam, dvl_faulted.multibeam)
-    _same_record(base.nav, dvl_faulted.nav)
+    assert_records_equal(base.multibeam, dvl_faulted.multibeam)
+    assert_records_equal(base.nav, dvl_faulted.nav)
     # the duplicates drawn do not depend on whether outliers are also injected
     dup, tdup = run({"faults.duplicate_fraction": 0.03})
     both, tboth = run({"faults.duplicate_fraction": 0.03, "faults.dvl_outlier_fraction": 0.05})
@@ -187,7 +178,7 @@ def test_duplicates_are_flagged_and_identical():
     np.testing.assert_array_equal(truth.dvl_point_b_m[i], truth.dvl_point_b_m[i - 1])
     assert np.array_equal(truth.dvl_fault_flags == F.FAULT_DUPLICATE, dup)
     clean, idx = d.clean()
-    _same_record(clean, base.dvl)
+    assert_records_equal(clean, base.dvl)
     np.testing.assert_array_equal(idx, np.flatnonzero(~dup))
 
 
@@ -315,7 +306,7 @@ def test_survey_and_truth_round_trips_with_faults(tmp_path):
     back = read_survey(write_survey(survey, tmp_path / "s.nc"))
     _same_survey(survey, back)
     tb = read_truth(write_truth(truth, tmp_path / "s.truth.nc"))
-    _same_record(truth, tb)
+    assert_records_equal(truth, tb)
     assert tb.loop_closure_false.dtype == bool and tb.loop_closure_false.any()
 
 

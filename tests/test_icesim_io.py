@@ -4,6 +4,7 @@ import functools
 
 import numpy as np
 import pytest
+from synthetic import assert_records_equal
 
 from icesim import (
     ScenarioError,
@@ -30,15 +31,6 @@ def test_scenario_toml_round_trip(name):
     assert from_toml(sc.to_toml()) == sc
 
 
-def _assert_records_equal(a, b):
-    for name in a.__dataclass_fields__:
-        x, y = getattr(a, name), getattr(b, name)
-        if isinstance(x, np.ndarray):
-            assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True), name
-        else:
-            assert x == y, name
-
-
 def test_survey_and_truth_netcdf_round_trips_are_exact(tmp_path):
     survey, truth = _run()
     out = tmp_path / "run.nc"
@@ -47,10 +39,10 @@ def test_survey_and_truth_netcdf_round_trips_are_exact(tmp_path):
     assert truth_out.name == "run.truth.nc"
     back = read_survey(out)
     for rec in ("nav", "dvl", "multibeam"):
-        _assert_records_equal(getattr(survey, rec), getattr(back, rec))
+        assert_records_equal(getattr(survey, rec), getattr(back, rec))
     assert back.attrs == {"source": "icesim", "scenario": "small", "seed": 2}
     tb = read_truth(truth_out)
-    _assert_records_equal(truth, tb)
+    assert_records_equal(truth, tb)
     assert np.isnan(tb.multibeam_point_b_m).any()
     assert Scenario is type(from_toml(tb.attrs["scenario_toml"]))
     assert tb.mesh().is_watertight
