@@ -20,7 +20,11 @@ stated sensor noise (``survey.nav.drift_fraction``, ``survey.dvl.stated_sigmas()
   i), with fraction = displacement_noise_fraction (paper model) or scale_factor_sigma (physical
   model), plus, for the physical model, the integrated white velocity noise
   velocity_noise_m_s × √(Δt_i × ping interval), plus √2 × range_noise_m for the two range vectors.
-  A floor of 1 mm keeps every weight finite.
+  A floor of 1 mm keeps every weight finite. With ``correlated_noise`` (the ``full`` preset) a row
+  shorter than the "paper" model's noise block τ gets its DVL part × √(τ/Δt) (rows sharing one draw
+  carry it once). An interval that bridges a DVL dropout adds the bridge's measured error
+  (``obs.bridge_sigma_m``, :mod:`estimator.dvl_screen`) in quadrature; with μ weights μ3 is scaled by
+  σ3² / (σ3² + σ_bridge²) instead.
 - **A4, σ_loop_m** (Eq. 15), across the wall: the range noise of both soundings (√2 ×
   range_noise_m) and the chord error of the interpolation between early soundings, at least 5 cm.
   Along the wall (``sigma_loop_along_m``): pairs found on the DVL-only track inherit their
