@@ -239,7 +239,7 @@ def _noise_model(survey: Survey, obs, sol, weights) -> uncertainty.NoiseModel:
         dvl_white_m_s=dvl.velocity_noise_m_s or 0.0, ins_position_m=s1,
         ins_position_tau_s=tau.get("A1", interval),
         ins_velocity_m_s=float(np.sqrt(max(s2**2 - dvl_part**2, (0.1 * s2) ** 2))),
-        ins_velocity_tau_s=tau.get("A2", interval))
+        ins_velocity_tau_s=tau.get("A2", interval), range_m=dvl.range_noise_m or 0.0)
 
 
 def _residual_correlation_s(sol, obs) -> dict[str, float]:

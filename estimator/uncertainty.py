@@ -275,6 +275,7 @@ class NoiseModel:
     ins_position_tau_s: float
     ins_velocity_m_s: float
     ins_velocity_tau_s: float
+    range_m: float = 0.0      # white DVL range noise along the beam, per ping (m)
 
 
 def _ar1(rng: np.random.Generator, t_s: np.ndarray, sigma: float, tau_s: float, k: int) -> np.ndarray:
@@ -322,8 +323,11 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
         block = np.floor((t - t[0]) / max(noise.dvl_block_s, 1e-9)).astype(np.int64)
         draws = rng.standard_normal((int(block[-1]) + 1, 2, k))
         du = noise.dvl_fraction * speed[:, None, None] * draws[block]
+    # range noise along the beam (horizontal NED), per ping: (m, 2, k)
+    beam = obs.range_ned_ping / np.maximum(np.linalg.norm(obs.range_ned_ping, axis=1), 1e-9)[:, None]
+    dr = noise.range_m * beam[:, :, None] * rng.standard_normal((t.size, 1, k))
     if "A1" in rows:
-        d1 = _ar1(rng, obs.t_s, noise.ins_position_m, noise.ins_position_tau_s, k)
+        d1 = _ar1(rng, obs.t_s, noise.ins_position_m, noise.ins_position_tau_s, k) + dr[obs.sel]
         wg[rows["A1"]] = (np.sqrt(problem.w1)[:, None, None] * d1).reshape(2 * n, k)
     if "A2" in rows:
         d2 = _ar1(rng, obs.t_s, noise.ins_velocity_m_s, noise.ins_velocity_tau_s, k) + du[obs.sel]
@@ -333,6 +337,11 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
         cs, sn = np.cos(psi_ping)[:, None], np.sin(psi_ping)[:, None]
         rot = np.stack([cs * (-du[:, 0]) + sn * (-du[:, 1]), -sn * (-du[:, 0]) + cs * (-du[:, 1])], axis=1)
         d3 = (search.integrator @ rot.reshape(t.size, 2 * k)).reshape(n - 1, 2, k)
+        # Eq. 10's lever arms R_bv r_i − R_bv r_{i−1}: R(−ψ) of the range error at both soundings
+        cs_s, sn_s = cs[obs.sel], sn[obs.sel]
+        dr_b = np.stack([cs_s * dr[obs.sel, 0] + sn_s * dr[obs.sel, 1],
+                         -sn_s * dr[obs.sel, 0] + cs_s * dr[obs.sel, 1]], axis=1)
+        d3 = d3 + dr_b[1:] - dr_b[:-1]
         wg[rows["A3"]] = (np.sqrt(problem.w3)[:, None, None] * d3).reshape(2 * (n - 1), k)
     if "A4" in rows:
         wg[rows["A4"]] = rng.standard_normal((rows["A4"].stop - rows["A4"].start, k))
