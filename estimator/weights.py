@@ -19,7 +19,10 @@ stated sensor noise (``survey.nav.drift_fraction``, ``survey.dvl.stated_sigmas()
 - **A3, per-interval σ** (Eq. 10/14): σ_i = fraction × (ice-relative distance travelled in interval
   i), with fraction = displacement_noise_fraction (paper model) or scale_factor_sigma (physical
   model), plus, for the physical model, the integrated white velocity noise
-  velocity_noise_m_s × √(Δt_i × ping interval), plus √2 × range_noise_m for the two range vectors.
+  velocity_noise_m_s × √(Δt_i × ping interval). Range noise is not in it: a sounding's range error
+  moves b_i itself, and it enters A1 (Eq. 6) and both of b_i's A3 rows (Eq. 10's lever arms) exactly
+  as that move does, so those rows stay consistent and the map point carries the error (the loop
+  pairs of A4, which compare two soundings' ice, keep √2 × range_noise_m).
   A floor of 1 mm keeps every weight finite. With ``correlated_noise`` (the ``full`` preset) a row
   shorter than the "paper" model's noise block τ gets its DVL part × √(τ/Δt) (rows sharing one draw
   carry it once). An interval that bridges a DVL dropout adds the bridge's measured error
@@ -131,7 +134,7 @@ def row_weights(config: FitConfig, survey: Survey, obs: Observations,
         s3 = config.sigma_displacement_fraction * obs.distance_ice_m
     else:
         s3 = np.sqrt((inflate3 * fraction * obs.distance_ice_m) ** 2
-                     + vel_noise**2 * dt * obs.ping_interval_s + 2 * range_noise**2)
+                     + vel_noise**2 * dt * obs.ping_interval_s)
     if obs.bridge_sigma_m is not None:       # intervals bridging a DVL dropout (estimator.dvl_screen)
         s3 = np.hypot(s3, obs.bridge_sigma_m)
     s3 = np.maximum(s3, 1e-3)
