@@ -71,9 +71,9 @@ def consistency(est_xy_m: np.ndarray, true_xy_m: np.ndarray, shape_cov_m2: np.nd
     aligned error and Σᵢ the shape covariance (rigid gauge removed; estimator.uncertainty). A
     consistent estimator gives a mean of 2 (the dimension). Also the covariance's predicted RMS
     map error √(mean trace Σᵢ), to compare with rms_warp_m."""
-    err = aligned_errors_m(est_xy_m, true_xy_m)
-    sol = np.linalg.solve(shape_cov_m2, err[..., None])[..., 0]
-    nees = np.einsum("na,na->n", err, sol)
+    from estimator.uncertainty import nees as nees_per_point
+
+    nees = nees_per_point(aligned_errors_m(est_xy_m, true_xy_m), shape_cov_m2)
     return {"nees_mean": float(np.mean(nees)), "nees_dof": 2,
             "predicted_rms_m": float(np.sqrt(np.mean(np.trace(shape_cov_m2, axis1=1, axis2=2))))}
 

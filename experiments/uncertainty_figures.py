@@ -33,7 +33,7 @@ def figure(estimate, truth, exaggerate: float = 50.0, ellipses: int = 60):
     align = rigid_align_2d(est_xy, true_xy)
     shown = align.apply(est_xy)
     vals, vecs = np.linalg.eigh(cov)
-    radius = np.sqrt(np.trace(cov, axis1=1, axis2=2))
+    radius = estimate.sounding_sigma_m(shape=True)
     err = np.linalg.norm(aligned_errors_m(est_xy, true_xy), axis=1)
     fig = plt.figure(figsize=(13, 8.5))
     grid = fig.add_gridspec(2, 2, width_ratios=[1.1, 1])
