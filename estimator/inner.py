@@ -405,16 +405,10 @@ def condition_estimate(sol: InnerSolution, max_iterations: int = 5) -> float:
     return norm_n * est
 
 
-def heading_jacobian(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndarray,
-                     rate_rad_s: np.ndarray, basis_psi: np.ndarray, dbasis_psi: np.ndarray,
-                     ddisp: np.ndarray | None, return_dtheta: bool = False):
-    """Exact Jacobian of the variable-projection residual r(c) = W(A(c)θ*(c) − y(c)) (Eq. 18).
-
-    ``basis_psi``/``dbasis_psi`` (n × N_ψ) are the heading basis and its derivative at the soundings;
-    ``ddisp`` (n−1, 2, N_ψ) is ∂d̂/∂c. With G = ∂(WA)θ* − ∂(Wy) and dÃᵀ r, the Golub–Pereyra formula
-    gives dr = G − WA N⁻¹ (AᵀW G + ∂(WA)ᵀ r). Returns (rows, N_ψ); with ``return_dtheta`` also
-    ∂θ*/∂c = −N⁻¹ (AᵀW G + ∂(WA)ᵀ r) (unknowns, N_ψ; internal order), for the uncertainty.
-    """
+def _heading_derivatives(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndarray,
+                         rate_rad_s: np.ndarray, basis_psi: np.ndarray, dbasis_psi: np.ndarray,
+                         ddisp: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """G = ∂(WA)θ* − ∂(Wy) (rows, N_ψ) and dÃᵀ r = ∂(WA)ᵀ r (unknowns, N_ψ) at θ* (Eqs. 12–14)."""
     n = problem.n
     nc_psi = basis_psi.shape[1]
     rows = sol.rows
@@ -449,8 +443,109 @@ def heading_jacobian(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndar
     if "A3" in rows and ddisp is not None:
         sw = np.sqrt(np.broadcast_to(problem.w3, (n - 1,)))[:, None, None]
         g[rows["A3"]] = -(sw * ddisp).reshape(2 * (n - 1), nc_psi)    # Eq. 14: −∂d̂/∂c
+    return g, dat_r
+
+
+def heading_jacobian(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndarray,
+                     rate_rad_s: np.ndarray, basis_psi: np.ndarray, dbasis_psi: np.ndarray,
+                     ddisp: np.ndarray | None, return_dtheta: bool = False):
+    """Exact Jacobian of the variable-projection residual r(c) = W(A(c)θ*(c) − y(c)) (Eq. 18).
+
+    ``basis_psi``/``dbasis_psi`` (n × N_ψ) are the heading basis and its derivative at the soundings;
+    ``ddisp`` (n−1, 2, N_ψ) is ∂d̂/∂c. With G = ∂(WA)θ* − ∂(Wy) and dÃᵀ r, the Golub–Pereyra formula
+    gives dr = G − WA N⁻¹ (AᵀW G + ∂(WA)ᵀ r). Returns (rows, N_ψ); with ``return_dtheta`` also
+    ∂θ*/∂c = −N⁻¹ (AᵀW G + ∂(WA)ᵀ r) (unknowns, N_ψ; internal order), for the uncertainty.
+    """
+    g, dat_r = _heading_derivatives(problem, sol, psi_rad, rate_rad_s, basis_psi, dbasis_psi, ddisp)
     # one set of back-substitutions with the factors of θ* (no new factorisation)
     z = sol.solve_normal(sol.apply_matrix_t(g) + dat_r)
     if return_dtheta:
         return g - sol.apply_matrix(z), -z
     return g - sol.apply_matrix(z)
+
+
+def _gram(weight: np.ndarray, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+    """Σ_i weight_i a_i b_iᵀ for a, b of shape (n, k): (k, k)."""
+    return a.T @ (weight[:, None] * (a if b is None else b))
+
+
+def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndarray,
+                             rate_rad_s: np.ndarray, basis_psi: np.ndarray, dbasis_psi: np.ndarray,
+                             ddisp: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """JᵀJ (N_ψ × N_ψ) and Jᵀr (N_ψ) of the exact variable-projection Jacobian J of
+    :func:`heading_jacobian`, without forming J or G (rows × N_ψ).
+
+    With G = ∂(WA)θ* − ∂(Wy), H = AᵀW G, D = ∂(WA)ᵀ r and Z = N⁻¹ (H + D), J = G − WA Z gives
+    JᵀJ = GᵀG − HᵀZ − ZᵀH + Zᵀ N Z = GᵀG − HᵀZ + ZᵀD (since N Z = H + D), and
+    Jᵀr = Gᵀr − Zᵀ AᵀW r = Gᵀr, as AᵀW r = 0 at θ* (the inner normal equations, Eq. 17).
+
+    G's rows are per-sounding 2-vectors times heading-basis rows β_i = B_ψ(t_i), β̇_i = Ḃ_ψ(t_i)
+    (s = √w, q = ψ̇_i, R = R(ψ_i), JR = RJ; A1: s1 JRb βᵀ, Eq. 12; A2: s2 (JRb β̇ᵀ − q Rb βᵀ),
+    Eq. 13; A3: −s3 ∂d̂/∂c, Eq. 14), so GᵀG, Gᵀr, H and D follow from per-sounding scalars:
+    |JRb| = |b|, JRb ⊥ Rb, Rᵀ J R = J; e.g. the b-rows of H are (w1 + w2 q²) J b βᵀ + w2 q b β̇ᵀ
+    plus A3's differences. The one N⁻¹ solve has N_ψ columns.
+    """
+    n = problem.n
+    rows = sol.rows
+    nc_psi = basis_psi.shape[1]
+    cs, sn = np.cos(psi_rad), np.sin(psi_rad)
+    b = sol.sounding_b_m
+    b0, b1 = b[:, 0], b[:, 1]
+    rb = np.column_stack([cs * b0 - sn * b1, sn * b0 + cs * b1])        # R b
+    jrb = np.column_stack([-rb[:, 1], rb[:, 0]])                        # J R b = R J b
+    jb = np.column_stack([-b1, b0])                                     # J b
+    bb = b0 * b0 + b1 * b1                                              # |b|² = |J R b|²
+    beta, dbeta = basis_psi, dbasis_psi
+
+    def rjt(r):   # (R J)ᵀ r, R J = [[−s, −c], [c, −s]]
+        return np.column_stack([cs * r[:, 1] - sn * r[:, 0], -cs * r[:, 0] - sn * r[:, 1]])
+
+    hu = np.zeros((n, 2))      # b-rows of H: hu ⊗ β + hv ⊗ β̇ (+ A3)
+    hv = np.zeros((n, 2))
+    du = np.zeros((n, 2))      # b-rows of D: du ⊗ β + dv ⊗ β̇
+    dv = np.zeros((n, 2))
+    gtg = np.zeros((nc_psi, nc_psi))
+    gtr = np.zeros(nc_psi)
+    xp = np.zeros((problem.n_ctrl, 2, nc_psi))      # P-rows of H
+    if "A1" in rows:                                                    # Eq. 12
+        w1 = np.broadcast_to(np.asarray(problem.w1, dtype=np.float64), (n,))
+        s1 = np.sqrt(w1)
+        r1 = sol.residual[rows["A1"]].reshape(n, 2)
+        hu += w1[:, None] * jb
+        du += s1[:, None] * rjt(r1)
+        gtg += _gram(w1 * bb, beta)
+        gtr += beta.T @ (s1 * np.einsum("ie,ie->i", r1, jrb))
+        x1 = (w1[:, None] * jrb)[:, :, None] * beta[:, None, :]
+        xp += (problem.basis.T @ x1.reshape(n, 2 * nc_psi)).reshape(-1, 2, nc_psi)
+    if "A2" in rows:                                                    # Eq. 13
+        w2 = np.broadcast_to(np.asarray(problem.w2, dtype=np.float64), (n,))
+        s2 = np.sqrt(w2)
+        q = rate_rad_s
+        r2 = sol.residual[rows["A2"]].reshape(n, 2)
+        hu += (w2 * q * q)[:, None] * jb
+        hv += (w2 * q)[:, None] * b
+        rt_r2 = np.column_stack([cs * r2[:, 0] + sn * r2[:, 1], cs * r2[:, 1] - sn * r2[:, 0]])  # Rᵀ r
+        du -= (s2 * q)[:, None] * rt_r2
+        dv += s2[:, None] * rjt(r2)
+        gtg += _gram(w2 * bb, dbeta) + _gram(w2 * q * q * bb, beta)
+        gtr += (dbeta.T @ (s2 * np.einsum("ie,ie->i", r2, jrb))
+                - beta.T @ (s2 * q * np.einsum("ie,ie->i", r2, rb)))
+        x2 = ((w2[:, None] * jrb)[:, :, None] * dbeta[:, None, :]
+              - (w2 * q)[:, None, None] * rb[:, :, None] * beta[:, None, :])
+        xp += (problem.dbasis.T @ x2.reshape(n, 2 * nc_psi)).reshape(-1, 2, nc_psi)
+    hb = hu[:, :, None] * beta[:, None, :] + hv[:, :, None] * dbeta[:, None, :]
+    if "A3" in rows and ddisp is not None:                              # Eq. 14
+        w3 = np.broadcast_to(np.asarray(problem.w3, dtype=np.float64), (n - 1,))
+        w3d = w3[:, None, None] * ddisp
+        hb[1:] -= w3d                   # Aᵀ of G_A3 = −s3 ∂d̂: −w3 ∂d̂ at b_i, +w3 ∂d̂ at b_{i−1}
+        hb[:-1] += w3d
+        gtg += np.einsum("iej,iek->jk", w3d, ddisp)
+        r3 = sol.residual[rows["A3"]].reshape(n - 1, 2)
+        gtr -= np.einsum("ie,iej->j", np.sqrt(w3)[:, None] * r3, ddisp)
+    db = (du[:, :, None] * beta[:, None, :] + dv[:, :, None] * dbeta[:, None, :]).reshape(2 * n, nc_psi)
+    h = np.concatenate([hb.reshape(2 * n, nc_psi), xp.reshape(-1, nc_psi)], axis=0)
+    rhs = h.copy()
+    rhs[: 2 * n] += db
+    z = sol.solve_normal(rhs)       # one set of substitutions with the factors of θ*
+    jtj = gtg - h.T @ z + z[: 2 * n].T @ db
+    return 0.5 * (jtj + jtj.T), gtr

@@ -3,10 +3,10 @@
 The heading ψ(t) = B_ψ(t) c is a clamped B-spline (Eq. 3). Its gauge is pinned at ψ(t_1) = 0: with
 clamped knots B_ψ(t_1) = e_1, so the first control point is fixed at 0 and the others are free.
 
-- ``outer="varpro"`` (default): variable projection. :func:`scipy.optimize.least_squares` on
-  r(c) = W (A(c) θ*(c) − y(c)) (Eq. 18) with the exact Golub–Pereyra Jacobian
-  (:func:`estimator.inner.heading_jacobian`), which costs back-substitutions with the LU factors
-  already computed for θ*, not new factorisations.
+- ``outer="varpro"`` (default): variable projection. Levenberg–Marquardt on
+  r(c) = W (A(c) θ*(c) − y(c)) (Eq. 18) with the exact Golub–Pereyra Jacobian's normal equations
+  (:func:`estimator.inner.heading_normal_equations`), which cost back-substitutions with the
+  factors already computed for θ*, not new factorisations: one inner factorisation per iteration.
 - ``outer="gradient"``: the paper's gradient descent from zeros, with Barzilai–Borwein steps and an
   Armijo backtracking line search, iterated until the relative cost change is below
   ``outer_tolerance``. Its gradient 2 Jᵀr = 2 Gᵀ r (since Aᵀ W r = 0 at θ*) is exact.
@@ -18,7 +18,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from estimator import inner
 from estimator.observations import Observations, displacements, segment_integrator
@@ -99,6 +98,14 @@ class HeadingSearch:
                                              self.dbasis_ping[sel], ddisp, return_dtheta=True)
         return jac[:, 1:], dtheta[:, 1:]
 
+    def normal_equations(self, c_free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """JᵀJ and Jᵀr of the VP Jacobian over the free control points, without forming J."""
+        sol, (psi, rate, ddisp) = self.evaluate(c_free)
+        sel = self.obs.sel
+        jtj, jtr = inner.heading_normal_equations(self.problem, sol, psi, rate, self.basis_ping[sel],
+                                                  self.dbasis_ping[sel], ddisp)
+        return jtj[1:, 1:], jtr[1:]
+
     def cost(self, c_free: np.ndarray) -> float:
         r = self.residual(c_free)
         return float(r @ r)                                                       # Eq. 1
@@ -118,13 +125,47 @@ class OuterResult:
 
 
 def varpro(search: HeadingSearch, c0_free: np.ndarray, tol: float, max_iterations: int) -> OuterResult:
-    """Variable projection: Gauss–Newton/LM on the projected residual (Eq. 18)."""
+    """Variable projection: Levenberg–Marquardt on the projected residual r(c) (Eq. 18).
+
+    Each iteration takes JᵀJ and Jᵀr of the exact Golub–Pereyra Jacobian from the factors of θ*(c)
+    (:meth:`HeadingSearch.normal_equations`; the heading has few control points, and κ(J) ≈ 20–30
+    on the paper's surveys, so the normal equations lose nothing), solves
+    (JᵀJ + λ diag JᵀJ) δ = −Jᵀr, and accepts c + δ if the cost falls (λ shrinks), else raises λ.
+    It stops when the linear model predicts a relative cost reduction ≤ ``tol`` (or the step is
+    ≤ ``tol`` relative to c) *before* evaluating the trial point: MINPACK's ``lmder`` (through
+    ``least_squares(method="lm")``) evaluates one more inner solve and one more Jacobian after the
+    last useful step, two of the nine factorisations of a fit on the paper's surveys.
+    """
     start = time.perf_counter()
-    res = least_squares(search.residual, np.asarray(c0_free, dtype=np.float64), jac=search.jacobian,
-                        method="lm", ftol=tol, xtol=tol, gtol=tol, max_nfev=max_iterations * 4)
-    return OuterResult(c_free=res.x, iterations=int(res.njev or res.nfev), inner_solves=search.inner_solves,
-                       converged=bool(res.status > 0), message=str(res.message),
-                       seconds=time.perf_counter() - start)
+    c = np.asarray(c0_free, dtype=np.float64).copy()
+    f = search.cost(c)
+    lam, iterations, converged, message = 0.0, 0, False, "max iterations reached"
+    for iterations in range(1, max_iterations + 1):  # noqa: B007 - reported
+        jtj, jtr = search.normal_equations(c)
+        scale = np.maximum(np.diag(jtj), 1e-300)
+        while True:
+            try:
+                step = np.linalg.solve(jtj + lam * np.diag(scale), -jtr)
+            except np.linalg.LinAlgError:
+                step = None
+            if step is not None and np.all(np.isfinite(step)):
+                predicted = -(2.0 * jtr @ step + step @ jtj @ step)    # ‖r‖² − ‖r + J δ‖²
+                if predicted <= tol * f or np.linalg.norm(step) <= tol * (np.linalg.norm(c) + tol):
+                    converged, message = True, "predicted relative cost reduction below tolerance"
+                    break
+                f_new = search.cost(c + step)
+                if f_new < f:
+                    c, f = c + step, f_new
+                    lam = 0.0 if lam <= 1e-6 else lam / 10.0
+                    break
+            if lam > 1e12:
+                converged, message = True, "no decrease along any damped step (at a minimum)"
+                break
+            lam = max(1e-6, 10.0 * lam)
+        if converged:
+            break
+    return OuterResult(c_free=c, iterations=iterations, inner_solves=search.inner_solves,
+                       converged=converged, message=message, seconds=time.perf_counter() - start)
 
 
 def gradient_descent(search: HeadingSearch, c0_free: np.ndarray, tol: float, max_iterations: int

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from numpy.lib.stride_tricks import as_strided
 from scipy.linalg import LinAlgError, cho_factor, cho_solve, cholesky_banded
 from scipy.linalg.lapack import dtbtrs
 from scipy.sparse.csgraph import reverse_cuthill_mckee
@@ -76,14 +77,30 @@ def _basis_mul_t(basis_t: sp.csr_array, r: np.ndarray) -> np.ndarray:
 
 
 def _tmm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """aᵀ b for tall a (N, p) and b (N, k), single-threaded (einsum). The products here are small
-    and memory-bound; threaded BLAS on this shared 2-core machine makes them several times slower."""
-    return np.einsum("ji,jk->ik", a, b)
+    """aᵀ b for tall a (N, p) and b (N, k): one BLAS product (aᵀ is a view, no copy)."""
+    return a.T @ b
 
 
 def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a b for tall a (N, p) and small b (p, k), single-threaded (einsum), see :func:`_tmm`."""
-    return np.einsum("ij,jk->ik", a, b)
+    """a b for tall a (N, p) and small b (p, k), as (bᵀ aᵀ)ᵀ. OpenBLAS is pathologically slow on a
+    C-ordered tall a times a small b (≈ 16 ms against 0.2 ms here at N = 22 800, p = 14); the
+    transposed product runs on the fast kernel. Returns an (N, k) array (Fortran order)."""
+    return (b.T @ a.T).T
+
+
+def _lower_to_upper_band(lower: np.ndarray) -> np.ndarray:
+    """LAPACK lower band storage of L (u + 1, m) → upper band storage of Lᵀ (Fortran order), so that
+    the back substitution Lᵀ x = v runs as an untransposed ``tbtrs`` (≈ 2× faster than trans="T").
+
+    Lᵀ[j, j + k] = L[j + k, j] = lower[k, j] goes to upper[u − k, j + k], i.e. to the flat
+    Fortran offset j (u + 1) + k u + u: for each k a stride-(u + 1) run, written as one strided
+    view of a buffer padded by u + 1 columns (the entries with j + k ≥ m land in the padding)."""
+    u, m = lower.shape[0] - 1, lower.shape[1]
+    item = np.dtype(np.float64).itemsize
+    buf = np.zeros((m + u + 1) * (u + 1))
+    view = as_strided(buf[u:], shape=(u + 1, m), strides=(u * item, (u + 1) * item))
+    view[...] = lower
+    return buf[: m * (u + 1)].reshape(m, u + 1).T
 
 
 class Structure:
@@ -184,7 +201,11 @@ class Structure:
         u = int((pr[low] - pc[low]).max())
         if u > MAX_BANDWIDTH:
             raise NotBanded(f"half-bandwidth {u} > {MAX_BANDWIDTH}")
-        self.perm, self.iperm, self.bandwidth = perm, iperm, u
+        self.order, self.perm, self.iperm, self.bandwidth = order, perm, iperm, u
+        # the b–P coupling's heading-free factors in RCM sounding order, transposed (N_x, n)
+        self.w1_basis_t = np.ascontiguousarray((self.w1[:, None] * self.basis)[order].T)
+        if self.has_a2:
+            self.w2_dbasis_t = np.ascontiguousarray((self.w2[:, None] * self.dbasis)[order].T)
         ab = np.zeros((u + 1, 2 * n))                            # LAPACK lower band storage
         np.add.at(ab, (pr[low] - pc[low], pc[low]), mp.data[low])
         self.ab_const = ab
@@ -288,58 +309,48 @@ class Structure:
 
 class Heading:
     """N = AᵀWA under one heading, factored: banded Cholesky of M (RCM order), Woodbury for A5,
-    dense Cholesky of the Schur complement of P (Eq. 17). Also holds Aᵀ W y and R(ψ_i), ψ̇_i."""
+    dense Cholesky of the Schur complement of P (Eq. 17). Also holds Aᵀ W y and R(ψ_i), ψ̇_i.
+
+    Tall arrays in the RCM order (``w`` = L⁻¹C, ``qw``, ``v``) are kept in Fortran order: that is
+    what LAPACK's banded substitutions read and write, and BLAS multiplies them without copies.
+    """
 
     def __init__(self, st: Structure, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
                  disp_b_m: np.ndarray) -> None:
         self.st = st
-        n, nc = st.n, st.nc
         self.row_slices = st.rows()
         psi_rad = np.asarray(psi_rad, dtype=np.float64)
         self.cos, self.sin = np.cos(psi_rad), np.sin(psi_rad)
         self.rate = np.asarray(rate_rad_s, dtype=np.float64)
         self.disp = np.asarray(disp_b_m, dtype=np.float64) if st.has_a3 else None
         cs, sn = self.cos, self.sin
-        # b–P coupling C[i, a, c, e] = w1 B_ic R_ea + w2 ψ̇ Ḃ_ic (RJ)_ea (Eqs. 12, 13), stored as
-        # Rᵀ-blocks [a, e] times the basis row; R = [[c, −s], [s, c]], RJ = [[−s, −c], [c, −s]]
-        rt = np.empty((n, 2, 2))                                  # Rᵀ[a, e] = R[e, a]
-        rt[:, 0, 0], rt[:, 0, 1], rt[:, 1, 0], rt[:, 1, 1] = cs, sn, -sn, cs
-        c = (st.w1[:, None] * st.basis)[:, None, :, None] * rt[:, :, None, :]
-        rhs_b = (st.w1[:, None] * _rot(cs, sn, st.pos[:, :, None], transpose=True)[:, :, 0])  # Rᵀ W1 x̂
+        rhs_b = st.w1[:, None] * _rot(cs, sn, st.pos[:, :, None], transpose=True)[:, :, 0]  # Rᵀ W1 x̂
         ab = st.ab_const.copy()
         if st.has_a2:
             w2r = st.w2 * self.rate
-            rjt = np.empty((n, 2, 2))                             # (RJ)ᵀ[a, e] = (RJ)[e, a]
-            rjt[:, 0, 0], rjt[:, 0, 1], rjt[:, 1, 0], rjt[:, 1, 1] = -sn, cs, -cs, -sn
-            c += (w2r[:, None] * st.dbasis)[:, None, :, None] * rjt[:, :, None, :]
             rhs_b += w2r[:, None] * _rotj(cs, sn, st.vel[:, :, None], transpose=True)[:, :, 0]
             ab[0] += np.repeat(st.w2 * self.rate**2, 2)[st.perm]                # w2 ψ̇² I (Eq. 13)
         if st.has_a3:                                                           # D3ᵀ W3 d̂ (Eq. 14)
             wd = st.w3[:, None] * self.disp
             rhs_b[1:] += wd
             rhs_b[:-1] -= wd
-        self.c = c.reshape(2 * n, 2 * nc)
         self.rhs = np.concatenate([rhs_b.ravel(), st.rhs_p])
         self.m_diag_extra = ab[0] - st.ab_const[0]
         try:
             self.chol = cholesky_banded(ab, lower=True, check_finite=False)
         except LinAlgError as exc:
             raise NotBanded(f"banded Cholesky failed ({exc})") from exc
-        # A5 as U Uᵀ (Eq. 16), U = √w5 [e_north, e_east] summed over the soundings. With M = L Lᵀ
-        # and V = L⁻¹U, (M + UUᵀ)⁻¹ = L⁻ᵀ Q L⁻¹ with Q = I − V K Vᵀ, K = (I + VᵀV)⁻¹ (Woodbury).
-        # With W = L⁻¹C the Schur complement of P is S = D − Wᵀ Q W: only forward substitutions.
-        cols = self.c
-        if st.has_a5:
-            u = np.zeros((2 * n, 2))
-            u[0::2, 0] = u[1::2, 1] = st.sw5
-            cols = np.concatenate([u, self.c], axis=1)
-        fw = self._fwd(cols)                                     # L⁻¹ [U, C], permuted order
+        self._chol_upper = _lower_to_upper_band(self.chol)
+        # With M = L Lᵀ and V = L⁻¹U, (M + UUᵀ)⁻¹ = L⁻ᵀ Q L⁻¹ with Q = I − V K Vᵀ, K = (I + VᵀV)⁻¹
+        # (Woodbury). With W = L⁻¹C the Schur complement of P is S = D − Wᵀ Q W: only forward
+        # substitutions, all columns of [U, C] in one call.
+        fw = self._fwd_permuted(self._coupling_t().T)            # L⁻¹ [U, C], RCM order
         self.v = None
-        if st.has_a5:
-            self.v = np.ascontiguousarray(fw[:, :2])
-            self.k = np.ascontiguousarray(np.linalg.inv(np.eye(2) + _tmm(self.v, self.v)))
-            fw = fw[:, 2:]
-        self.w = np.ascontiguousarray(fw)                        # L⁻¹ C
+        a5 = 2 if st.has_a5 else 0
+        if a5:
+            self.v = fw[:, :2]
+            self.k = np.linalg.inv(np.eye(2) + _tmm(self.v, self.v))
+        self.w = fw[:, a5:]                                      # L⁻¹ C
         self.qw = self._q(self.w)                                # Q L⁻¹ C
         try:
             self.schur = cho_factor(st.d - _tmm(self.w, self.qw))
@@ -347,20 +358,66 @@ class Heading:
             raise EstimatorError("inner least squares is singular: the position spline control points "
                                  "are not determined (too few soundings per knot span?)") from exc
 
-    def _fwd(self, v: np.ndarray) -> np.ndarray:
-        """L⁻¹ v[perm] (v in the original order, result in the RCM order)."""
-        x, info = dtbtrs(self.chol, np.asfortranarray(v[self.st.perm]), uplo="L", trans="N",
-                         overwrite_b=1)
+    def _coupling_t(self) -> np.ndarray:
+        """[U, C]ᵀ in the RCM sounding order q (sounding i = order[q]), shape (2 + 2 N_x, 2n).
+
+        C[i, a, c, e] = w1 B_ic R_ea + w2 ψ̇ Ḃ_ic (RJ)_ea (Eqs. 12, 13), R = [[c, −s], [s, c]],
+        RJ = [[−s, −c], [c, −s]], stored at [2 + 2c + e, 2q + a]; U (A5 as U Uᵀ, Eq. 16) in the first
+        two rows when A5 is present. Its transpose is the Fortran-ordered right-hand side of one
+        banded forward substitution.
+        """
+        st = self.st
+        n, nc = st.n, st.nc
+        a5 = 2 if st.has_a5 else 0
+        ut_ct = np.zeros((a5 + 2 * nc, n, 2))
+        if a5:
+            ut_ct[0, :, 0] = ut_ct[1, :, 1] = st.sw5
+        ct = ut_ct[a5:].reshape(nc, 2, n, 2)
+        o = st.order
+        c_o, s_o = self.cos[o], self.sin[o]
+        wb = st.w1_basis_t                                       # (N_x, n): w1 B, RCM order
+        ct[:, 0, :, 0] = wb * c_o                                # R[0, 0] = c
+        ct[:, 0, :, 1] = wb * -s_o                               # R[0, 1] = −s
+        ct[:, 1, :, 0] = wb * s_o                                # R[1, 0] = s
+        ct[:, 1, :, 1] = wb * c_o                                # R[1, 1] = c
+        if st.has_a2:
+            wdb = st.w2_dbasis_t * self.rate[o][None, :]        # w2 ψ̇ Ḃ, RCM order
+            ct[:, 0, :, 0] -= wdb * s_o                          # RJ[0, 0] = −s
+            ct[:, 0, :, 1] -= wdb * c_o                          # RJ[0, 1] = −c
+            ct[:, 1, :, 0] += wdb * c_o                          # RJ[1, 0] = c
+            ct[:, 1, :, 1] -= wdb * s_o                          # RJ[1, 1] = −s
+        return ut_ct.reshape(a5 + 2 * nc, 2 * n)
+
+    @property
+    def c(self) -> np.ndarray:
+        """The b–P block C of N (2n, 2 N_x), original order (rebuilt on request)."""
+        n = self.st.n
+        a5 = 2 if self.st.has_a5 else 0
+        ct = self._coupling_t()[a5:].reshape(-1, n, 2)
+        out = np.empty((n, 2, ct.shape[0]))
+        out[self.st.order] = ct.transpose(1, 2, 0)
+        return out.reshape(2 * n, -1)
+
+    def _fwd_permuted(self, v: np.ndarray) -> np.ndarray:
+        """L⁻¹ v for v already in the RCM order (a Fortran-ordered copy is made if needed)."""
+        x, info = dtbtrs(self.chol, np.asfortranarray(v), uplo="L", trans="N", overwrite_b=1)
         if info != 0:
             raise EstimatorError(f"inner least squares: banded triangular solve failed (info {info})")
-        return np.ascontiguousarray(x)
+        return x
+
+    def _fwd(self, v: np.ndarray) -> np.ndarray:
+        """L⁻¹ v[perm] (v in the original order, result in the RCM order, Fortran-ordered)."""
+        v = np.asarray(v)
+        buf = np.empty(v.shape, order="F")
+        np.take(v, self.st.perm, axis=0, out=buf)
+        return self._fwd_permuted(buf)
 
     def _bwd(self, v: np.ndarray) -> np.ndarray:
         """L⁻ᵀ v (v in the RCM order, result in the original order)."""
-        x, info = dtbtrs(self.chol, np.asfortranarray(v), uplo="L", trans="T", overwrite_b=1)
+        x, info = dtbtrs(self._chol_upper, np.asfortranarray(v), uplo="U", trans="N", overwrite_b=1)
         if info != 0:
             raise EstimatorError(f"inner least squares: banded triangular solve failed (info {info})")
-        out = np.empty_like(v)
+        out = np.empty(x.shape)
         out[self.st.perm] = x
         return out
 
@@ -381,8 +438,7 @@ class Heading:
         rhs = rhs.reshape(rhs.shape[0], -1)
         nb = 2 * self.st.n
         t = self._fwd(rhs[:nb])
-        # (C order: numpy's matmul with a small Fortran-ordered right operand is ~100× slower)
-        x_p = np.ascontiguousarray(cho_solve(self.schur, rhs[nb:] - _tmm(self.qw, t)))
+        x_p = cho_solve(self.schur, rhs[nb:] - _tmm(self.qw, t))
         x_b = self._bwd(self._q(t - _mm(self.w, x_p)))
         out = np.concatenate([x_b, x_p], axis=0)
         return out[:, 0] if vec else out

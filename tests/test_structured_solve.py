@@ -93,6 +93,45 @@ def test_heading_jacobian_same_on_both_paths():
     np.testing.assert_allclose(jacs[0], jacs[1], rtol=1e-7, atol=1e-9 * np.abs(jacs[1]).max())
 
 
+@pytest.mark.parametrize("objectives", [("A1", "A2", "A3", "A4", "A5"), ("A1", "A3", "A4", "A5"),
+                                        ("A1", "A2", "A4", "A5"), ("A1", "A2", "A3", "A5")])
+@pytest.mark.parametrize("solver", [inner.solve, inner.solve_generic])
+def test_normal_equations_equal_those_of_the_explicit_jacobian(objectives, solver):
+    # JᵀJ and Jᵀr from per-sounding scalars (no G, no J) against the explicit Golub–Pereyra J,
+    # away from the optimum (c ≠ c*) and on each subset of the heading-dependent objectives
+    problem = dataclasses.replace(PROBLEM, objectives=objectives)
+    c_free = C0 + 0.05 * np.sin(np.arange(C0.size))
+    psi, rate, d = _heading(c_free)
+    c = SEARCH.full(c_free)
+    bp, dbp = SEARCH.basis_ping, SEARCH.dbasis_ping
+    _, ddisp = displacements(OBS, bp @ c, dbp @ c, "corrected", bp, dbp)
+    sel = OBS.sel
+    sol = solver(problem, psi, rate, d)
+    jac = inner.heading_jacobian(problem, sol, psi, rate, bp[sel], dbp[sel], ddisp)
+    jtj, jtr = inner.heading_normal_equations(problem, sol, psi, rate, bp[sel], dbp[sel], ddisp)
+    np.testing.assert_allclose(jtj, jac.T @ jac, rtol=1e-8, atol=1e-10 * np.abs(jac.T @ jac).max())
+    np.testing.assert_allclose(jtr, jac.T @ sol.residual, rtol=1e-7,
+                               atol=1e-9 * np.abs(jac).max() * np.abs(sol.residual).max())
+
+
+@given(u=st.integers(0, 12), m=st.integers(1, 40), seed=st.integers(0, 2**31 - 1))
+def test_lower_to_upper_band_storage(u, m, seed):
+    # the strided conversion against the dense matrix it stores: Lᵀ in LAPACK upper band storage
+    u = min(u, m - 1)
+    lower = np.asfortranarray(np.random.default_rng(seed).normal(size=(u + 1, m)))
+    dense = np.zeros((m, m))
+    for k in range(u + 1):
+        dense[np.arange(k, m), np.arange(m - k)] = lower[k, : m - k]      # L[j + k, j]
+    upper = structured._lower_to_upper_band(lower)
+    assert upper.flags.f_contiguous and upper.shape == (u + 1, m)
+    rebuilt = np.zeros((m, m))
+    for k in range(u + 1):                                                 # U[j, j + k] at [u − k, j + k]
+        rebuilt[np.arange(m - k), np.arange(k, m)] = upper[u - k, k:]
+    np.testing.assert_array_equal(rebuilt, dense.T)
+    for k in range(u + 1):                                                 # the unused corner stays 0
+        assert np.all(upper[u - k, :k] == 0)
+
+
 def test_falls_back_to_the_generic_path_when_not_banded(monkeypatch):
     problem = dataclasses.replace(PROBLEM)                   # a fresh problem: no cached structure
     monkeypatch.setattr(structured, "MAX_BANDWIDTH", 0)
