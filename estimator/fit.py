@@ -16,6 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from estimator import dvl_screen, inner, uncertainty
+from estimator.blas_threads import single_blas_thread
 from estimator.config import FitConfig, method_preset
 from estimator.errors import EstimatorError
 from estimator.estimate import Estimate
@@ -83,6 +84,11 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, headin
     is the inner solution (Eq. 17) under that heading, interpolated linearly to the DVL pings.
     Raises :class:`EstimatorError` on bad input; never returns a non-finite map.
     """
+    with single_blas_thread():
+        return _fit(survey, config, pairs, heading)
+
+
+def _fit(survey: Survey, config: str | FitConfig, pairs, heading) -> Estimate:
     start = time.perf_counter()
     config = resolve_config(config)
     if not isinstance(survey, Survey):

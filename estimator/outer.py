@@ -41,6 +41,11 @@ class HeadingSearch:
     def __post_init__(self) -> None:
         self.basis_ping = self.basis.values(self.obs.t_ping_s).toarray()
         self.dbasis_ping = self.basis.derivative(self.obs.t_ping_s)
+        # derivatives are taken over the free control points only (the first is pinned at 0)
+        self._free_ping = np.ascontiguousarray(self.basis_ping[:, 1:])
+        self._dfree_ping = np.ascontiguousarray(self.dbasis_ping[:, 1:])
+        self._free_sel = np.ascontiguousarray(self._free_ping[self.obs.sel])
+        self._dfree_sel = np.ascontiguousarray(self._dfree_ping[self.obs.sel])
         # Eq. 10's interval integrals are linear in the integrand and depend only on the ping
         # times: one sparse operator for every heading (no cumulative sum per evaluation)
         self.integrator = segment_integrator(self.obs)
@@ -61,7 +66,7 @@ class HeadingSearch:
         rate_ping = self.dbasis_ping @ c
         want_jac = "A3" in self.problem.objectives
         disp, ddisp = displacements(self.obs, psi_ping, rate_ping, self.eq10,     # Eq. 10
-                                    self.basis_ping if want_jac else None, self.dbasis_ping,
+                                    self._free_ping if want_jac else None, self._dfree_ping,
                                     integrator=self.integrator)
         sel = self.obs.sel
         sol = inner.solve(self.problem, psi_ping[sel], rate_ping[sel], disp)     # Eq. 17
@@ -84,27 +89,21 @@ class HeadingSearch:
         return self.evaluate(c_free)[0].residual                                  # Eq. 18
 
     def jacobian(self, c_free: np.ndarray) -> np.ndarray:
+        """The VP Jacobian (rows, N_ψ − 1) over the free control points."""
         sol, (psi, rate, ddisp) = self.evaluate(c_free)
-        sel = self.obs.sel
-        jac = inner.heading_jacobian(self.problem, sol, psi, rate, self.basis_ping[sel],
-                                     self.dbasis_ping[sel], ddisp)
-        return jac[:, 1:]
+        return inner.heading_jacobian(self.problem, sol, psi, rate, self._free_sel, self._dfree_sel, ddisp)
 
     def jacobian_and_dtheta(self, c_free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The VP Jacobian (rows, N_ψ − 1) and ∂θ*/∂c (unknowns, N_ψ − 1) over the free control points."""
         sol, (psi, rate, ddisp) = self.evaluate(c_free)
-        sel = self.obs.sel
-        jac, dtheta = inner.heading_jacobian(self.problem, sol, psi, rate, self.basis_ping[sel],
-                                             self.dbasis_ping[sel], ddisp, return_dtheta=True)
-        return jac[:, 1:], dtheta[:, 1:]
+        return inner.heading_jacobian(self.problem, sol, psi, rate, self._free_sel, self._dfree_sel, ddisp,
+                                      return_dtheta=True)
 
     def normal_equations(self, c_free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """JᵀJ and Jᵀr of the VP Jacobian over the free control points, without forming J."""
         sol, (psi, rate, ddisp) = self.evaluate(c_free)
-        sel = self.obs.sel
-        jtj, jtr = inner.heading_normal_equations(self.problem, sol, psi, rate, self.basis_ping[sel],
-                                                  self.dbasis_ping[sel], ddisp)
-        return jtj[1:, 1:], jtr[1:]
+        return inner.heading_normal_equations(self.problem, sol, psi, rate, self._free_sel, self._dfree_sel,
+                                              ddisp)
 
     def cost(self, c_free: np.ndarray) -> float:
         r = self.residual(c_free)
