@@ -487,7 +487,6 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     """
     n = problem.n
     rows = sol.rows
-    nc_psi = basis_psi.shape[1]
     cs, sn = np.cos(psi_rad), np.sin(psi_rad)
     b = sol.sounding_b_m
     b0, b1 = b[:, 0], b[:, 1]
@@ -496,27 +495,32 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     jb = np.column_stack([-b1, b0])                                     # J b
     bb = b0 * b0 + b1 * b1                                              # |b|² = |J R b|²
     beta, dbeta = basis_psi, dbasis_psi
+    basis, dbasis = _dense_bases(problem)                               # B, Ḃ at the soundings
 
     def rjt(r):   # (R J)ᵀ r, R J = [[−s, −c], [c, −s]]
         return np.column_stack([cs * r[:, 1] - sn * r[:, 0], -cs * r[:, 0] - sn * r[:, 1]])
 
-    hu = np.zeros((n, 2))      # b-rows of H: hu ⊗ β + hv ⊗ β̇ (+ A3)
-    hv = np.zeros((n, 2))
-    du = np.zeros((n, 2))      # b-rows of D: du ⊗ β + dv ⊗ β̇
-    dv = np.zeros((n, 2))
-    gtg = np.zeros((nc_psi, nc_psi))
-    gtr = np.zeros(nc_psi)
-    xp = np.zeros((problem.n_ctrl, 2, nc_psi))      # P-rows of H
+    def outer2(u, a, v=None, c=None):   # (n, 2, k): u_i ⊗ a_i (+ v_i ⊗ c_i)
+        out = u[:, :, None] * a[:, None, :]
+        if v is not None:
+            out += v[:, :, None] * c[:, None, :]
+        return out
+
+    # b-rows of H = hu ⊗ β + hv ⊗ β̇ (+ A3's differences); of D = du ⊗ β + dv ⊗ β̇.
+    # P-rows of H: Σ_i B_i ⊗ (p1_i ⊗ β_i) + Ḃ_i ⊗ (p2_i ⊗ β̇_i + p3_i ⊗ β_i).
+    zeros = np.zeros((n, 2))
+    hu, hv, du, dv, p1, p2, p3 = (zeros.copy() for _ in range(7))
+    gtg = np.zeros((beta.shape[1], beta.shape[1]))
+    gtr = np.zeros(beta.shape[1])
     if "A1" in rows:                                                    # Eq. 12
         w1 = np.broadcast_to(np.asarray(problem.w1, dtype=np.float64), (n,))
         s1 = np.sqrt(w1)
         r1 = sol.residual[rows["A1"]].reshape(n, 2)
         hu += w1[:, None] * jb
         du += s1[:, None] * rjt(r1)
+        p1 += w1[:, None] * jrb
         gtg += _gram(w1 * bb, beta)
         gtr += beta.T @ (s1 * np.einsum("ie,ie->i", r1, jrb))
-        x1 = (w1[:, None] * jrb)[:, :, None] * beta[:, None, :]
-        xp += (problem.basis.T @ x1.reshape(n, 2 * nc_psi)).reshape(-1, 2, nc_psi)
     if "A2" in rows:                                                    # Eq. 13
         w2 = np.broadcast_to(np.asarray(problem.w2, dtype=np.float64), (n,))
         s2 = np.sqrt(w2)
@@ -527,25 +531,38 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
         rt_r2 = np.column_stack([cs * r2[:, 0] + sn * r2[:, 1], cs * r2[:, 1] - sn * r2[:, 0]])  # Rᵀ r
         du -= (s2 * q)[:, None] * rt_r2
         dv += s2[:, None] * rjt(r2)
+        p2 += w2[:, None] * jrb
+        p3 -= (w2 * q)[:, None] * rb
         gtg += _gram(w2 * bb, dbeta) + _gram(w2 * q * q * bb, beta)
         gtr += (dbeta.T @ (s2 * np.einsum("ie,ie->i", r2, jrb))
                 - beta.T @ (s2 * q * np.einsum("ie,ie->i", r2, rb)))
-        x2 = ((w2[:, None] * jrb)[:, :, None] * dbeta[:, None, :]
-              - (w2 * q)[:, None, None] * rb[:, :, None] * beta[:, None, :])
-        xp += (problem.dbasis.T @ x2.reshape(n, 2 * nc_psi)).reshape(-1, 2, nc_psi)
-    hb = hu[:, :, None] * beta[:, None, :] + hv[:, :, None] * dbeta[:, None, :]
-    if "A3" in rows and ddisp is not None:                              # Eq. 14
+    xp = np.stack([(basis * p1[:, e, None]).T @ beta + (dbasis * p2[:, e, None]).T @ dbeta
+                   + (dbasis * p3[:, e, None]).T @ beta for e in (0, 1)], axis=1)     # (N_x, 2, k)
+    rhs_b = outer2(hu + du, beta, hv + dv, dbeta)                       # b-rows of H + D
+    a3 = "A3" in rows and ddisp is not None
+    if a3:                                                              # Eq. 14
         w3 = np.broadcast_to(np.asarray(problem.w3, dtype=np.float64), (n - 1,))
         w3d = w3[:, None, None] * ddisp
-        hb[1:] -= w3d                   # Aᵀ of G_A3 = −s3 ∂d̂: −w3 ∂d̂ at b_i, +w3 ∂d̂ at b_{i−1}
-        hb[:-1] += w3d
-        gtg += np.einsum("iej,iek->jk", w3d, ddisp)
-        r3 = sol.residual[rows["A3"]].reshape(n - 1, 2)
-        gtr -= np.einsum("ie,iej->j", np.sqrt(w3)[:, None] * r3, ddisp)
-    db = (du[:, :, None] * beta[:, None, :] + dv[:, :, None] * dbeta[:, None, :]).reshape(2 * n, nc_psi)
-    h = np.concatenate([hb.reshape(2 * n, nc_psi), xp.reshape(-1, nc_psi)], axis=0)
-    rhs = h.copy()
-    rhs[: 2 * n] += db
-    z = sol.solve_normal(rhs)       # one set of substitutions with the factors of θ*
-    jtj = gtg - h.T @ z + z[: 2 * n].T @ db
+        rhs_b[1:] -= w3d                # Aᵀ of G_A3 = −s3 ∂d̂: −w3 ∂d̂ at b_i, +w3 ∂d̂ at b_{i−1}
+        rhs_b[:-1] += w3d
+        flat3 = ddisp.reshape(-1, ddisp.shape[2])
+        gtg += w3d.reshape(flat3.shape).T @ flat3
+        gtr -= (np.sqrt(w3)[:, None] * sol.residual[rows["A3"]].reshape(n - 1, 2)).ravel() @ flat3
+    z = sol.solve_normal(np.concatenate([rhs_b.reshape(2 * n, -1), xp.reshape(-1, xp.shape[2])]))
+    zb = z[: 2 * n].reshape(n, 2, -1)
+    # Hᵀz and Dᵀz from the per-sounding vectors: Σ_i β_i (hu_i · z_i) + β̇_i (hv_i · z_i), ...
+    hz = beta.T @ np.einsum("ie,iej->ij", hu, zb) + dbeta.T @ np.einsum("ie,iej->ij", hv, zb)
+    hz += xp.reshape(-1, xp.shape[2]).T @ z[2 * n:]
+    if a3:
+        hz += w3d.reshape(-1, w3d.shape[2]).T @ (zb[:-1] - zb[1:]).reshape(-1, zb.shape[2])
+    dz = beta.T @ np.einsum("ie,iej->ij", du, zb) + dbeta.T @ np.einsum("ie,iej->ij", dv, zb)
+    jtj = gtg - hz + dz.T          # GᵀG − HᵀZ + ZᵀD
     return 0.5 * (jtj + jtj.T), gtr
+
+
+def _dense_bases(problem: InnerProblem) -> tuple[np.ndarray, np.ndarray]:
+    """The position basis B and Ḃ at the soundings as dense (n, N_x) arrays (cached per problem)."""
+    st = structure(problem)
+    if st is not None:
+        return st.basis, st.dbasis
+    return problem.basis.toarray(), problem.dbasis.toarray()

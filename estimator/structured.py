@@ -166,6 +166,7 @@ class Structure:
         m_const = sp.csr_array(sum(pieces[1:], pieces[0]))       # b–b block of A1, A3, A4 (constant)
         m_const.sum_duplicates()
         self.m_const = m_const
+        self.abs_colsum_b = self.m_const_diag = None   # for the condition estimate, on first use
         self.d = np.kron(gram, np.eye(2))                         # D, internal (c, e) order
         self.rhs_p = rhs_p.ravel()
         self._order(problem)
@@ -438,7 +439,7 @@ class Heading:
         rhs = rhs.reshape(rhs.shape[0], -1)
         nb = 2 * self.st.n
         t = self._fwd(rhs[:nb])
-        x_p = cho_solve(self.schur, rhs[nb:] - _tmm(self.qw, t))
+        x_p = cho_solve(self.schur, rhs[nb:] - _tmm(self.qw, t), check_finite=False)
         x_b = self._bwd(self._q(t - _mm(self.w, x_p)))
         out = np.concatenate([x_b, x_p], axis=0)
         return out[:, 0] if vec else out
@@ -472,10 +473,11 @@ class Heading:
     def normal_abs_colsum(self) -> np.ndarray:
         """Column sums of |AᵀWA| over A1..A4 plus those of A5ᵀA5 (as ``inner.condition_estimate``)."""
         st = self.st
-        m = abs(st.m_const).tocsc()
-        col_b = np.asarray(m.sum(axis=0)).ravel()
-        base = st.m_const.diagonal()
-        col_b += np.abs(base + self.m_diag_extra[st.iperm]) - np.abs(base)
+        if st.abs_colsum_b is None:                  # heading-free: |M_const| column sums, diagonal
+            st.abs_colsum_b = np.asarray(abs(st.m_const).sum(axis=0)).ravel()
+            st.m_const_diag = st.m_const.diagonal()
+        base = st.m_const_diag
+        col_b = st.abs_colsum_b + np.abs(base + self.m_diag_extra[st.iperm]) - np.abs(base)
         ac = np.abs(self.c)
         col_b += ac.sum(axis=1)
         col_p = ac.sum(axis=0) + np.abs(st.d).sum(axis=0)
