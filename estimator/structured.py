@@ -131,21 +131,23 @@ class Structure:
             self.sw2 = np.sqrt(self.w2)
             gram = gram + self.dbasis.T @ (self.w2[:, None] * self.dbasis)
             rhs_p = rhs_p + self.dbasis.T @ (self.w2[:, None] * self.vel)
-        pieces = [sp.diags_array(diag, shape=(nb, nb)).tocoo()]
+        # M's heading-free entries as COO triplets (duplicates summed where they are used)
+        idx = np.arange(nb)
+        rows, cols, vals = [idx], [idx], [diag]
         if self.has_a3:                                          # Eq. 14: chain b_i − b_{i−1}
             self.w3 = _weights(problem.w3, n - 1)
             self.sw3 = np.sqrt(self.w3)
             w = np.repeat(self.w3, 2)
-            d3 = np.zeros(nb)
-            d3[:-2] += w
-            d3[2:] += w
-            pieces.append(sp.diags_array([d3, -w, -w], offsets=[0, 2, -2], shape=(nb, nb)).tocoo())
+            lo, hi = idx[:-2], idx[2:]
+            rows += [lo, hi, lo, hi]
+            cols += [lo, hi, hi, lo]
+            vals += [w, w, -w, -w]
         if self.has_a4:                                          # Eq. 15, interpolated form
             p = problem.pair_k.size
             alpha = np.asarray(problem.pair_alpha, dtype=np.float64)
-            vals = np.concatenate([np.ones(p), -(1 - alpha), -alpha])
-            cols = np.concatenate([problem.pair_k, problem.pair_j, problem.pair_j + 1])
-            self.c4 = sp.csr_array((vals, (np.tile(np.arange(p), 3), cols)), shape=(p, n))
+            c4_vals = np.concatenate([np.ones(p), -(1 - alpha), -alpha])
+            c4_cols = np.concatenate([problem.pair_k, problem.pair_j, problem.pair_j + 1])
+            self.c4 = sp.csr_array((c4_vals, (np.tile(np.arange(p), 3), c4_cols)), shape=(p, n))
             self.c4t = sp.csr_array(self.c4.T)
             if problem.pair_whiten is None:
                 lw = np.broadcast_to(np.sqrt(problem.w4) * np.eye(2), (p, 2, 2))
@@ -154,22 +156,32 @@ class Structure:
             self.l4 = np.ascontiguousarray(lw)                   # (p, 2, 2) √W of each pair
             g4 = np.einsum("pki,pkj->pij", lw, lw)               # LᵀL
             # C4ᵀ (LᵀL) C4 as 2×2 blocks: block (u, v) of pair p is c_u c_v LᵀL
-            idx = np.stack([problem.pair_k, problem.pair_j, problem.pair_j + 1], 1)      # (p, 3)
+            pidx = np.stack([problem.pair_k, problem.pair_j, problem.pair_j + 1], 1)      # (p, 3)
             coef = np.stack([np.ones(p), -(1 - alpha), -alpha], 1)
             blk = coef[:, :, None, None, None] * coef[:, None, :, None, None] * g4[:, None, None]
-            r = 2 * idx[:, :, None, None, None] + np.arange(2)[None, None, None, :, None]
-            c = 2 * idx[:, None, :, None, None] + np.arange(2)[None, None, None, None, :]
+            r = 2 * pidx[:, :, None, None, None] + np.arange(2)[None, None, None, :, None]
+            c = 2 * pidx[:, None, :, None, None] + np.arange(2)[None, None, None, None, :]
             r, c = np.broadcast_arrays(r, c, blk)[:2]
-            pieces.append(sp.coo_array((blk.ravel(), (r.ravel(), c.ravel())), shape=(nb, nb)))
+            rows.append(r.ravel())
+            cols.append(c.ravel())
+            vals.append(blk.ravel())
         if self.has_a5:
             self.sw5 = float(np.sqrt(problem.w5))
-        m_const = sp.csr_array(sum(pieces[1:], pieces[0]))       # b–b block of A1, A3, A4 (constant)
-        m_const.sum_duplicates()
-        self.m_const = m_const
+        self._m_coo = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
+        self._m_const = None
         self.abs_colsum_b = self.m_const_diag = None   # for the condition estimate, on first use
         self.d = np.kron(gram, np.eye(2))                         # D, internal (c, e) order
         self.rhs_p = rhs_p.ravel()
         self._order(problem)
+
+    @property
+    def m_const(self) -> sp.csr_array:
+        """The heading-free b–b block of N (A1, A3, A4; 2n × 2n, original order), built on request."""
+        if self._m_const is None:
+            row, col, val = self._m_coo
+            self._m_const = sp.csr_array((val, (row, col)), shape=(2 * self.n, 2 * self.n))
+            self._m_const.sum_duplicates()
+        return self._m_const
 
     def _order(self, problem) -> None:
         """Reverse Cuthill–McKee ordering of the soundings and the banded template of M."""
@@ -196,20 +208,21 @@ class Structure:
             order, inv, band = np.arange(n), np.arange(n), natural
         perm = (2 * order[:, None] + np.arange(2)).ravel()        # interleaved north/east kept
         iperm = (2 * inv[:, None] + np.arange(2)).ravel()
-        mp = self.m_const.tocoo()
-        pr, pc = iperm[mp.row], iperm[mp.col]
+        row, col, val = self._m_coo
+        pr, pc = iperm[row], iperm[col]
         low = pr >= pc
-        u = int((pr[low] - pc[low]).max())
+        off, pc_low = pr[low] - pc[low], pc[low]
+        u = int(off.max())
         if u > MAX_BANDWIDTH:
             raise NotBanded(f"half-bandwidth {u} > {MAX_BANDWIDTH}")
+        m = 2 * n                                                # LAPACK lower band storage,
+        ab = np.bincount(off * m + pc_low, weights=val[low], minlength=(u + 1) * m)   # duplicates summed
+        self.ab_const = ab.reshape(u + 1, m)
         self.order, self.perm, self.iperm, self.bandwidth = order, perm, iperm, u
         # the b–P coupling's heading-free factors in RCM sounding order, transposed (N_x, n)
         self.w1_basis_t = np.ascontiguousarray((self.w1[:, None] * self.basis)[order].T)
         if self.has_a2:
             self.w2_dbasis_t = np.ascontiguousarray((self.w2[:, None] * self.dbasis)[order].T)
-        ab = np.zeros((u + 1, 2 * n))                            # LAPACK lower band storage
-        np.add.at(ab, (pr[low] - pc[low], pc[low]), mp.data[low])
-        self.ab_const = ab
 
     # -- the whitened operator A (Eqs. 12–16), matrix-free ------------------------------------------
 
