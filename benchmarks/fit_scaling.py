@@ -1,6 +1,7 @@
 """How the estimator's cost grows with the number of soundings n.
 
     python -m benchmarks.fit_scaling [--sizes 500 1000 2000 11400 50000] [--repeat 3] [--no-outer]
+                                     [--no-sweep]
 
 Side by side, in one run, on analytic surveys of the paper's size (an elliptical iceberg of
 ≈ 3.4 km perimeter circled once in ≈ 38 min) with the DVL rate raised to give n soundings (every
@@ -19,7 +20,10 @@ ping a sounding). Each size runs in its own subprocess (so its peak memory, ``ru
 - the peak resident memory of a subprocess that builds the survey and runs one structured fit.
 
 Prints a Markdown table of times and ratios, the fitted time-scaling exponents (log–log slope),
-and the load average before and after (the machine may be shared).
+the wall time of the README's quick sweep (``python -m experiments.sweep`` in a subprocess, into a
+temporary folder), the issue's targets against what was measured, and the load average before and
+after (the machine may be shared). GTSAM's joint solve of the same cost is the separate
+:mod:`benchmarks.gtsam_joint` (optional extra ``bench``; minutes at n = 11 400).
 """
 
 from __future__ import annotations
@@ -120,23 +124,31 @@ def worker_time(n: int, repeat: int) -> dict:
     from estimator import structured
 
     # count factorisations (one per outer evaluation) and Jacobians (one per Gauss–Newton/LM
-    # iteration, over every outer run of the fit: the pass without loop closure and the main one)
+    # iteration: its normal equations JᵀJ, Jᵀr, or the explicit J for the covariance), over every
+    # outer run of the fit: the pass without loop closure and the main one
     counted = {"factor": 0, "jacobian": 0}
-    factor, jacobian = structured.Structure.factor, inner_mod.heading_jacobian
+    factor = structured.Structure.factor
+    saved = {name: getattr(inner_mod, name) for name in ("heading_jacobian", "heading_normal_equations")}
 
     def counting_factor(self, *args):
         counted["factor"] += 1
         return factor(self, *args)
 
-    def counting_jacobian(*args, **kwargs):
-        counted["jacobian"] += 1
-        return jacobian(*args, **kwargs)
+    def counting(fn):
+        def wrapped(*args, **kwargs):
+            counted["jacobian"] += 1
+            return fn(*args, **kwargs)
+        return wrapped
 
-    structured.Structure.factor, inner_mod.heading_jacobian = counting_factor, counting_jacobian
+    structured.Structure.factor = counting_factor
+    for name, fn in saved.items():
+        setattr(inner_mod, name, counting(fn))
     try:
         fit(syn.survey, config)
     finally:
-        structured.Structure.factor, inner_mod.heading_jacobian = factor, jacobian
+        structured.Structure.factor = factor
+        for name, fn in saved.items():
+            setattr(inner_mod, name, fn)
     with oracle_path():
         start = time.perf_counter()
         ref = fit(syn.survey, config)
@@ -211,6 +223,59 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def quick_sweep_seconds() -> float:
+    """Wall time (s) of the README's main job, ``python -m experiments.sweep`` (the quick grid on a
+    LocalCluster, one worker per core), into a temporary output folder."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "experiments.sweep", "--out", out], cwd=ROOT,
+                       capture_output=True, text=True, check=True)
+        return time.perf_counter() - start
+
+
+def targets(rows: list[dict], sweep_s: float | None) -> str:
+    """Issue 8's must-show targets against this run's measurements (only those it measured)."""
+    import numpy as np
+
+    by_n = {r["n"]: r for r in rows}
+
+    def near(target: float) -> int:          # the measured size closest to ``target`` (log scale)
+        return min(by_n, key=lambda n: abs(np.log(n / target)))
+
+    out = ["| measure | target | measured | met |", "|---|---|---|---|"]
+
+    def add(name, target, value, ok):
+        out.append(f"| {name} | {target} | {value} | {'yes' if ok else 'NO'} |")
+
+    if rows:
+        r = by_n[near(11400)]
+        add(f"whole fit at n = {r['n']}", "≤ 0.3 s", f"{r['fit_s']:.3f} s", r["fit_s"] <= 0.3)
+        r = by_n[near(50000)]
+        add(f"whole fit at n = {r['n']}", "≤ 1.5 s", f"{r['fit_s']:.3f} s", r["fit_s"] <= 1.5)
+        add(f"peak memory at n = {r['n']}", "≤ 1 GB", f"{r['peak_rss_mb']:.0f} MB", r["peak_rss_mb"] <= 1024)
+        if len(rows) >= 2:
+            n = np.array([q["n"] for q in rows], dtype=float)
+            slope = np.polyfit(np.log(n), np.log([q["fit_s"] for q in rows]), 1)[0]
+            add(f"time-scaling exponent, n = {int(n.min())}…{int(n.max())}", "≤ 1.1", f"{slope:.2f}",
+                slope <= 1.1)
+        pinv = [q for q in rows if np.isfinite(q["pinv_s"])]
+        if pinv:
+            q = max(pinv, key=lambda q: q["n"])
+            ratio = q["pinv_s"] / q["inner_s"]
+            add(f"dense pinv (Eq. 17) / our inner solve, n = {q['n']}", "≥ 1000×", f"{ratio:.0f}×",
+                ratio >= 1000)
+        add("structured = oracle path: map, cost", "≤ 1e-4 m, ≤ 1e-9 rel.",
+            f"{max(q['map_diff_m'] for q in rows):.1e} m, {max(q['cost_rel'] for q in rows):.1e}",
+            all(q["map_diff_m"] <= 1e-4 and q["cost_rel"] <= 1e-9 for q in rows))
+    if sweep_s is not None:
+        add("quick default sweep, wall time", "≤ 60 s", f"{sweep_s:.1f} s", sweep_s <= 60)
+    out.append("| GTSAM joint / ours, same cost, n = 11 400 | ≥ 50× | see `python -m benchmarks.gtsam_joint` "
+               "| |")
+    return "\n".join(out)
+
+
 def outer_comparison() -> str:
     """Variable projection vs the paper's gradient descent on the same survey and pairs."""
     sys.path.insert(0, str(ROOT / "tests"))
@@ -247,6 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000, 11400, 50000])
     parser.add_argument("--repeat", type=int, default=3, help="timings are medians of this many runs")
     parser.add_argument("--no-outer", action="store_true", help="skip the varpro vs gradient comparison")
+    parser.add_argument("--no-sweep", action="store_true", help="skip timing the quick default sweep")
     parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--worker-memory", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -258,8 +324,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     load0 = os.getloadavg()
     rows = run(args.sizes, args.repeat)
+    sweep_s = None if args.no_sweep else quick_sweep_seconds()
     load1 = os.getloadavg()
     print(table(rows))
+    print()
+    print(targets(rows, sweep_s))
     print(f"\nload average (1/5/15 min) before {load0[0]:.2f}/{load0[1]:.2f}/{load0[2]:.2f}, "
           f"after {load1[0]:.2f}/{load1[1]:.2f}/{load1[2]:.2f} on {os.cpu_count()} CPUs")
     if not args.no_outer:

@@ -495,7 +495,6 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     jb = np.column_stack([-b1, b0])                                     # J b
     bb = b0 * b0 + b1 * b1                                              # |b|² = |J R b|²
     beta, dbeta = basis_psi, dbasis_psi
-    basis, dbasis = _dense_bases(problem)                               # B, Ḃ at the soundings
 
     def rjt(r):   # (R J)ᵀ r, R J = [[−s, −c], [c, −s]]
         return np.column_stack([cs * r[:, 1] - sn * r[:, 0], -cs * r[:, 0] - sn * r[:, 1]])
@@ -536,8 +535,8 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
         gtg += _gram(w2 * bb, dbeta) + _gram(w2 * q * q * bb, beta)
         gtr += (dbeta.T @ (s2 * np.einsum("ie,ie->i", r2, jrb))
                 - beta.T @ (s2 * q * np.einsum("ie,ie->i", r2, rb)))
-    xp = np.stack([(basis * p1[:, e, None]).T @ beta + (dbasis * p2[:, e, None]).T @ dbeta
-                   + (dbasis * p3[:, e, None]).T @ beta for e in (0, 1)], axis=1)     # (N_x, 2, k)
+    xp = (problem.basis.T @ outer2(p1, beta).reshape(n, -1)                # (N_x, 2k): sparse Bᵀ, Ḃᵀ
+          + problem.dbasis.T @ outer2(p2, dbeta, p3, beta).reshape(n, -1)).reshape(-1, 2, beta.shape[1])
     rhs_b = outer2(hu + du, beta, hv + dv, dbeta)                       # b-rows of H + D
     a3 = "A3" in rows and ddisp is not None
     if a3:                                                              # Eq. 14
@@ -558,11 +557,3 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     dz = beta.T @ np.einsum("ie,iej->ij", du, zb) + dbeta.T @ np.einsum("ie,iej->ij", dv, zb)
     jtj = gtg - hz + dz.T          # GᵀG − HᵀZ + ZᵀD
     return 0.5 * (jtj + jtj.T), gtr
-
-
-def _dense_bases(problem: InnerProblem) -> tuple[np.ndarray, np.ndarray]:
-    """The position basis B and Ḃ at the soundings as dense (n, N_x) arrays (cached per problem)."""
-    st = structure(problem)
-    if st is not None:
-        return st.basis, st.dbasis
-    return problem.basis.toarray(), problem.dbasis.toarray()
