@@ -55,12 +55,19 @@ def flag_velocity_outliers(vel_v_m_s: np.ndarray, sigma_m_s: np.ndarray | float,
     if vel.ndim != 2 or vel.shape[1] != 3:
         raise EstimatorError(f"vel_v_m_s has shape {vel.shape}, expected (m, 3)")
     size = 2 * config.window + 1
-    med = median_filter(vel, size=(size, 1), mode="nearest")
+    med = _running_median(vel, size)
     dev = np.abs(vel - med)
-    mad = 1.4826 * median_filter(dev, size=(size, 1), mode="nearest")
+    mad = 1.4826 * _running_median(dev, size)
     sigma = np.broadcast_to(np.asarray(sigma_m_s, dtype=np.float64), (vel.shape[0],))[:, None]
     flags = (dev > config.n_sigma * np.maximum(mad, sigma)).any(axis=1)
     return flags, med
+
+
+def _running_median(x: np.ndarray, size: int) -> np.ndarray:
+    """Median of each column of ``x`` (m, k) over a centred window of ``size`` (odd) rows, the ends
+    padded with the edge rows; equal to ``median_filter(x, size=(size, 1), mode="nearest")``, but
+    column by column, where scipy's one-dimensional rank filter is several times faster."""
+    return np.column_stack([median_filter(x[:, a], size=size, mode="nearest") for a in range(x.shape[1])])
 
 
 def find_gaps(t_s: np.ndarray, config: ScreenConfig = ScreenConfig()) -> np.ndarray:
@@ -143,9 +150,9 @@ def _flank_fit(t_s, vel_v_m_s, nav, t0: float, t1: float, flank_s: float):
 
 @functools.lru_cache(maxsize=4)
 def _attitude_interpolator(nav):
-    from scipy.spatial.transform import Slerp
+    from estimator.observations import attitude_interpolator  # (observations imports this module)
 
-    return Slerp(nav.t_s, nav.rotation_iv())
+    return attitude_interpolator(nav)
 
 
 def _nav_at(nav, t_s: np.ndarray):

@@ -205,19 +205,27 @@ class Estimate:
 def track_gaps_m(xy_m: np.ndarray, pairs: np.ndarray, window: int = 25) -> np.ndarray:
     """Distance from each late sounding ``xy_m[k]`` to the polyline ``xy_m[j−window : j+window+2]``
     (without the segments that end at k) for the pairs (p, ≥2: k, j, …). See
-    :meth:`Estimate.loop_gaps_m`."""
+    :meth:`Estimate.loop_gaps_m`.
+
+    All pairs at once: the (p, 2 window + 1) segments around each j (those past either end of the
+    polyline, or ending at k, masked; a pair left without any segment uses segment j alone), the
+    clamped projection of b_k onto each, the smallest distance per pair (m, in the frame of xy_m)."""
     pairs = np.asarray(pairs, dtype=float).reshape(-1, np.shape(pairs)[-1] if np.size(pairs) else 3)
-    gaps = np.zeros(pairs.shape[0])
-    for i, (k, j) in enumerate(pairs[:, :2].astype(int)):
-        seg = np.arange(max(j - window, 0), min(j + window, len(xy_m) - 2) + 1)
-        seg = seg[(seg != k) & (seg != k - 1)]  # segments that end at the late sounding itself
-        if seg.size == 0:
-            seg = np.array([j])
-        a, ab = xy_m[seg], xy_m[seg + 1] - xy_m[seg]
-        t = np.clip(np.einsum("ij,ij->i", xy_m[k] - a, ab)
-                    / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0.0, 1.0)
-        gaps[i] = np.min(np.linalg.norm(a + t[:, None] * ab - xy_m[k], axis=1))
-    return gaps
+    if pairs.shape[0] == 0:
+        return np.zeros(0)
+    k, j = pairs[:, :2].astype(int).T
+    seg = j[:, None] + np.arange(-max(window, 0), max(window, 0) + 1)   # (p, 2 window + 1)
+    use = ((seg >= 0) & (seg <= len(xy_m) - 2)
+           & (seg != k[:, None]) & (seg != k[:, None] - 1))           # not the segments ending at k
+    empty = ~use.any(axis=1)
+    seg[empty, 0], use[empty, 0] = j[empty], True
+    seg = np.where(use, seg, j[:, None])                                # masked: any valid index
+    ax, ay = xy_m[seg, 0], xy_m[seg, 1]
+    abx, aby = xy_m[seg + 1, 0] - ax, xy_m[seg + 1, 1] - ay
+    px, py = xy_m[k, 0][:, None] - ax, xy_m[k, 1][:, None] - ay
+    t = np.clip((px * abx + py * aby) / np.maximum(abx * abx + aby * aby, 1e-300), 0.0, 1.0)
+    dx, dy = ax + t * abx - xy_m[k, 0][:, None], ay + t * aby - xy_m[k, 1][:, None]
+    return np.where(use, np.sqrt(dx * dx + dy * dy), np.inf).min(axis=1)
 
 
 def _jsonable(value: Any) -> Any:

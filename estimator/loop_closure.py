@@ -9,8 +9,8 @@ Pair sources form a small registry (:data:`PAIR_SOURCES`); each is a callable
 - ``"track"``: no truth needed. Dead-reckon the ice-relative sounding track from the DVL alone
   (Eq. 10, corrected) under a constant-rate heading ψ = ω (t − t_1) (the iceberg's translation does
   not enter a DVL-relative track), choose ω by a bounded 1-D minimisation of the late-pass to
-  early-track nearest-point distances (KD-tree), then pair every late sounding near the early track
-  with the closest point of the early polyline.
+  early-track nearest-point distances (on a fine grid of rates, all measured at once, then refined),
+  then pair every late sounding near the early track with the closest point of the early polyline.
 - ``"given"``: the caller's pairs (``fit(..., pairs=...)``); ω is still fitted to them, to start the
   outer loop.
 
@@ -24,12 +24,13 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.optimize import minimize_scalar
 from scipy.spatial import KDTree
 
 from estimator.config import FitConfig
 from estimator.errors import EstimatorError
-from estimator.observations import Observations, displacements, rotate
+from estimator.observations import Observations, displacements, rotate, segment_integrator
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,38 +81,51 @@ def find_pairs(obs: Observations, config: FitConfig, given=None) -> LoopPairs:
 
 
 # ---- the dead-reckoned DVL track ----------------------------------------------------------------
-def _decimated_track_fn(obs: Observations, max_samples: int = 1500
-                        ) -> tuple[Callable[[float], np.ndarray], np.ndarray]:
-    """ω ↦ ice-relative track at every ``stride``-th ping (trapezoid rule, constant rate ω)."""
+def _decimated_tracks_fn(obs: Observations, max_samples: int = 1500
+                         ) -> tuple[Callable[[np.ndarray], np.ndarray], np.ndarray]:
+    """Rates ω (g,) rad/s ↦ the ice-relative tracks at every ``stride``-th ping, one per rate
+    (trapezoid rule, constant rate ω), as (2, g, m') arrays of (x, y) coordinates, m; and the ping
+    indices (m',) of the samples."""
     stride = max(1, int(np.ceil(obs.t_ping_s.size / max_samples)))
     idx = np.unique(np.r_[np.arange(0, obs.t_ping_s.size, stride), obs.t_ping_s.size - 1])
     tau = obs.t_ping_s[idx] - obs.t_ping_s[0]
-    w = obs.neg_u_ned_ping[idx]
-    g = obs.range_ned_ping[idx]
-    dt = np.diff(tau)
+    wx, wy = obs.neg_u_ned_ping[idx].T.copy()
+    gx, gy = obs.range_ned_ping[idx].T.copy()
+    half_dt = 0.5 * np.diff(tau)
 
-    def track(rate: float) -> np.ndarray:
-        psi = rate * tau
-        rg = rotate(-psi, g)
-        # Eq. 10 integrand under ψ = ω τ: R_bI R_Iv(−u) + ω J R_bI R_Iv r
-        q = rotate(-psi, w) + rate * np.stack([-rg[:, 1], rg[:, 0]], axis=1)
-        vehicle = np.vstack([np.zeros(2), np.cumsum(0.5 * (q[1:] + q[:-1]) * dt[:, None], axis=0)])
-        return vehicle + rg
+    def tracks(rates: np.ndarray, block: int = 16) -> np.ndarray:
+        rates = np.asarray(rates, dtype=np.float64).reshape(-1, 1)
+        out = np.zeros((2, rates.shape[0], tau.size))
+        for lo in range(0, rates.shape[0], block):  # a few rates at a time: temporaries stay in cache
+            rate, track = rates[lo:lo + block], out[:, lo:lo + block]
+            # R(−ψ) under ψ = ω τ, with −(ω τ) = (−ω) τ exactly
+            neg_psi = -rate * tau
+            c, s = np.cos(neg_psi), np.sin(neg_psi)
+            rgx, rgy = c * gx - s * gy, s * gx + c * gy          # R_bI R_Iv r
+            # Eq. 10 integrand under ψ = ω τ: R_bI R_Iv(−u) + ω J R_bI R_Iv r, trapezoid rule (halving
+            # a normal float is exact, so ½ (q_k + q_{k+1}) Δτ may take the ½ with Δτ)
+            for axis, q in enumerate(((c * wx - s * wy) - rate * rgy, (s * wx + c * wy) + rate * rgx)):
+                np.cumsum((q[:, 1:] + q[:, :-1]) * half_dt, axis=1, out=track[axis, :, 1:])
+            track[0] += rgx
+            track[1] += rgy
+        return out
 
-    return track, idx
+    return tracks, idx
 
 
-def sounding_track(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray) -> np.ndarray:
-    """The DVL-only dead-reckoned b-frame sounding track (n, 2) under a heading given at the pings
-    (corrected Eq. 10, started at the first sounding's range vector)."""
-    d, _ = displacements(obs, psi_ping, rate_ping, "corrected")
+def sounding_track(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray,
+                   integrator: sp.csr_array | None = None) -> np.ndarray:
+    """The DVL-only dead-reckoned b-frame sounding track (n, 2), m, under a heading given at the
+    pings (rad, rad/s; corrected Eq. 10, started at the first sounding's range vector).
+    ``integrator``: :func:`segment_integrator` of ``obs``, to build it once for many headings."""
+    d, _ = displacements(obs, psi_ping, rate_ping, "corrected", integrator=integrator)
     start = rotate(-psi_ping[:1], obs.range_ned_m[:1])[0]
     return np.vstack([start, start + np.cumsum(d, axis=0)])
 
 
-def _sounding_track(obs: Observations, rate: float) -> np.ndarray:
+def _sounding_track(obs: Observations, rate: float, integrator: sp.csr_array | None = None) -> np.ndarray:
     psi = rate * (obs.t_ping_s - obs.t_ping_s[0])
-    return sounding_track(obs, psi, np.full_like(psi, rate))
+    return sounding_track(obs, psi, np.full_like(psi, rate), integrator)
 
 
 def _arc_fraction(obs: Observations, t_s: np.ndarray) -> np.ndarray:
@@ -141,9 +155,79 @@ def _closure_objective(points: np.ndarray, early: np.ndarray, late: np.ndarray, 
     return float((np.sum(np.minimum(dist, cap) ** 2) + min(gap, cap) ** 2) / (overlap.size + 1))
 
 
+def _blocks(tracks: np.ndarray, index: np.ndarray, size: int):
+    """The points ``index`` of each track (2, g, n) cut into runs of ``size`` consecutive ones: their
+    coordinates x, y (g, nb, size) each (the last run padded with the last point), the runs' middle
+    points x, y (g, nb) each and the runs' radii about them (g, nb), m."""
+    nb = -(-index.size // size)
+    bx, by = tracks[:, :, index[np.minimum(np.arange(nb * size), index.size - 1)]].reshape(
+        2, tracks.shape[1], nb, size)
+    cx, cy = bx[:, :, size // 2], by[:, :, size // 2]
+    dx, dy = bx - cx[:, :, None], by - cy[:, :, None]
+    return bx, by, cx, cy, np.sqrt((dx * dx + dy * dy).max(axis=2))
+
+
+def _nearest_capped(tracks: np.ndarray, early: np.ndarray, query: np.ndarray, cap: float,
+                    size: int = 16, batch: int = 2048) -> np.ndarray:
+    """min(distance to the nearest early point, ``cap``) (g, l), m, of each query point, per track:
+    points ``query`` (l,) against points ``early`` of each track (2, g, n) of (x, y), m.
+
+    Exactly what a KD-tree query of each track gives (the same ``√(Δx² + Δy²)`` of the same nearest
+    point), by a two-level bound: both point sets are cut into runs of ``size`` consecutive points
+    (compact, along a track); a pair of runs whose middles are further apart, less both radii,
+    than the query run's best upper bound (or than ``cap``) cannot hold a query's nearest point
+    (or holds only points beyond the cap), and only the few remaining pairs are measured point by
+    point."""
+    g = tracks.shape[1]
+    ebx, eby, ecx, ecy, er = _blocks(tracks, early, size)
+    qbx, qby, qcx, qcy, qr = _blocks(tracks, query, size)
+    # radii enlarged far beyond the rounding of the coordinates, so that no bound is too tight
+    scale = max(np.abs(ecx).max(), np.abs(ecy).max(), np.abs(qcx).max(), np.abs(qcy).max())
+    slack = 1e-9 * (1.0 + float(scale) + float(max(er.max(), qr.max())))
+    reach = (qr + slack)[:, :, None] + (er + slack)[:, None]                 # (g, nq, ne)
+    dx, dy = qcx[:, :, None] - ecx[:, None], qcy[:, :, None] - ecy[:, None]
+    apart = np.sqrt(dx * dx + dy * dy)
+    upper = np.minimum((apart + reach).min(axis=2), cap)
+    gi, qi, ei = np.nonzero(apart - reach <= upper[:, :, None])
+    best = np.full(qbx.shape, np.inf)                                         # (g, nq, size), m²
+    for lo in range(0, gi.size, batch):   # (batch pairs at a time, to bound the memory)
+        g_, q_, e_ = gi[lo:lo + batch], qi[lo:lo + batch], ei[lo:lo + batch]
+        dx = qbx[g_, q_][:, :, None] - ebx[g_, e_][:, None]                  # (c, size, size)
+        dy = qby[g_, q_][:, :, None] - eby[g_, e_][:, None]
+        dist2 = (dx * dx + dy * dy).min(axis=2)
+        # np.nonzero runs in C order: the candidate pairs of one query run are consecutive
+        first = np.flatnonzero(np.r_[True, (np.diff(g_) != 0) | (np.diff(q_) != 0)])
+        g_, q_ = g_[first], q_[first]
+        best[g_, q_] = np.minimum(best[g_, q_], np.minimum.reduceat(dist2, first, axis=0))
+    # √ is monotonic, so the root of the least square is the least of the roots
+    return np.minimum(np.sqrt(best.reshape(g, -1)[:, :query.size]), cap)
+
+
+def _closure_objectives(tracks: np.ndarray, early: np.ndarray, late: np.ndarray, cap: float
+                        ) -> np.ndarray:
+    """:func:`_closure_objective` of each track, bit for bit, for many tracks (2, g, n) at once and
+    without a KD-tree per track (see :func:`_nearest_capped`)."""
+    dx, dy = tracks[0][:, late] - tracks[0][:, :1], tracks[1][:, late] - tracks[1][:, :1]
+    start_gap = np.sqrt(dx * dx + dy * dy)
+    k0 = np.argmin(start_gap, axis=1).tolist()
+    squares = _nearest_capped(tracks, early, late, cap) ** 2
+    values = np.empty(tracks.shape[1])
+    for row, k in enumerate(k0):
+        size = late.size - k    # the overlap: the late points from the one closest to the start on
+        if size < 3:
+            values[row] = cap**2
+        else:
+            gap = float(start_gap[row, k])
+            values[row] = float((squares[row, k:].sum() + min(gap, cap) ** 2) / (size + 1))
+    return values
+
+
 def constant_rate_from_track(obs: Observations, config: FitConfig) -> float:
-    """The constant heading rate (rad/s) that best closes the DVL-only track (bounded 1-D search)."""
-    track, idx = _decimated_track_fn(obs)
+    """The constant heading rate (rad/s) that best closes the DVL-only track: the closure objective
+    (:func:`_closure_objective`) on a grid of rates over ±loop_rate_bound_rad_s, then a bounded 1-D
+    search between the best grid rate's neighbours. The grid's tracks are built and measured
+    together (:func:`_closure_objectives`), with the very values one KD-tree per rate would give."""
+    tracks, idx = _decimated_tracks_fn(obs)
     frac = _arc_fraction(obs, obs.t_ping_s[idx])
     early = np.flatnonzero(frac <= config.loop_early_fraction)
     late = np.flatnonzero(frac >= 1 - config.loop_late_fraction)
@@ -156,10 +240,16 @@ def constant_rate_from_track(obs: Observations, config: FitConfig) -> float:
     n_grid = max(config.loop_rate_grid, int(np.ceil(2 * bound * duration / 1e-2)) + 1)
     grid = np.linspace(-bound, bound, n_grid)
     cap = config.loop_cap_m
-    values = np.array([_closure_objective(track(r), early, late, cap) for r in grid])
+
+    def objectives(rates: np.ndarray, chunk: int = 64) -> np.ndarray:
+        # the grid's tracks are built and measured ``chunk`` rates at a time, to bound the memory
+        return np.concatenate([_closure_objectives(tracks(rates[i:i + chunk]), early, late, cap)
+                               for i in range(0, rates.size, chunk)])
+
+    values = objectives(grid)
     best = int(np.argmin(values))
     lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, n_grid - 1)]
-    res = minimize_scalar(lambda r: _closure_objective(track(r), early, late, cap), bounds=(lo, hi),
+    res = minimize_scalar(lambda r: float(objectives(np.array([r]))[0]), bounds=(lo, hi),
                           method="bounded", options={"xatol": 1e-12 + 1e-6 * (hi - lo)})
     return float(res.x) if res.fun <= values[best] else float(grid[best])
 
@@ -241,9 +331,11 @@ def quadratic_track(obs: Observations, config: FitConfig, rate: float) -> np.nda
     early = np.flatnonzero(frac <= config.loop_early_fraction)
     late = np.flatnonzero(frac >= 1 - config.loop_late_fraction)
 
+    integrator = segment_integrator(obs)   # Eq. 10's interval integrals, for every trial heading
+
     def track(x):
         w, dw = x[0], x[1] / duration
-        return sounding_track(obs, w * tau + 0.5 * dw * tau**2, w + dw * tau)
+        return sounding_track(obs, w * tau + 0.5 * dw * tau**2, w + dw * tau, integrator)
 
     def objective(x):
         return _closure_objective(track(x), early, late, config.loop_cap_m)
@@ -288,8 +380,10 @@ def given_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None) 
     pairs = validate_pairs(given, obs.n)
     k, j, alpha = pairs[:, 0].astype(int), pairs[:, 1].astype(int), pairs[:, 2]
 
+    integrator = segment_integrator(obs)   # Eq. 10's interval integrals, for every trial rate
+
     def gap(rate: float) -> np.ndarray:
-        p = _sounding_track(obs, rate)
+        p = _sounding_track(obs, rate, integrator)
         return np.linalg.norm(p[k] - ((1 - alpha)[:, None] * p[j] + alpha[:, None] * p[j + 1]), axis=1)
 
     rate = _rate_closing_pairs(gap, config, np.mean)
@@ -336,8 +430,10 @@ def survey_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None 
         raise EstimatorError("survey.loop_closure: no detection falls inside the soundings' span")
     alpha = np.clip((t_e - t[j]) / (t[j + 1] - t[j]), 0.0, 1.0)
 
+    integrator = segment_integrator(obs)   # Eq. 10's interval integrals, for every trial rate
+
     def gap(rate: float) -> np.ndarray:
-        p = _sounding_track(obs, rate)
+        p = _sounding_track(obs, rate, integrator)
         return np.linalg.norm(p[k] - ((1 - alpha)[:, None] * p[j] + alpha[:, None] * p[j + 1]), axis=1)
 
     rate = _rate_closing_pairs(gap, config, np.median)
