@@ -356,18 +356,21 @@ class Heading:
             raise NotBanded(f"banded Cholesky failed ({exc})") from exc
         self._chol_upper = _lower_to_upper_band(self.chol)
         # With M = L Lᵀ and V = L⁻¹U, (M + UUᵀ)⁻¹ = L⁻ᵀ Q L⁻¹ with Q = I − V K Vᵀ, K = (I + VᵀV)⁻¹
-        # (Woodbury). With W = L⁻¹C the Schur complement of P is S = D − Wᵀ Q W: only forward
-        # substitutions, all columns of [U, C] in one call.
-        fw = self._fwd_permuted(self._coupling_t().T)            # L⁻¹ [U, C], RCM order
-        self.v = None
-        a5 = 2 if st.has_a5 else 0
+        # (Woodbury). With W = L⁻¹C the Schur complement of P is S = D − Wᵀ Q W
+        # = D − WᵀW + (VᵀW)ᵀ K (VᵀW): one forward substitution of all columns F = [V, W] of
+        # L⁻¹ [U, C] and one Gram FᵀF; Q W itself is never needed (see :meth:`solve`).
+        self.fw = self._fwd_permuted(self._coupling_t().T)       # L⁻¹ [U, C], RCM order
+        self.a5 = a5 = 2 if st.has_a5 else 0
+        gram = _tmm(self.fw, self.fw)
+        self.v = self.fw[:, :a5] if a5 else None
+        self.w = self.fw[:, a5:]                                 # L⁻¹ C
+        schur = st.d - gram[a5:, a5:]
         if a5:
-            self.v = fw[:, :2]
-            self.k = np.linalg.inv(np.eye(2) + _tmm(self.v, self.v))
-        self.w = fw[:, a5:]                                      # L⁻¹ C
-        self.qw = self._q(self.w)                                # Q L⁻¹ C
+            self.k = np.linalg.inv(np.eye(2) + gram[:2, :2])
+            self.vtw = gram[:2, 2:]                              # VᵀW
+            schur += self.vtw.T @ self.k @ self.vtw
         try:
-            self.schur = cho_factor(st.d - _tmm(self.w, self.qw))
+            self.schur = cho_factor(schur)
         except LinAlgError as exc:
             raise EstimatorError("inner least squares is singular: the position spline control points "
                                  "are not determined (too few soundings per knot span?)") from exc
@@ -435,25 +438,36 @@ class Heading:
         out[self.st.perm] = x
         return out
 
-    def _q(self, t: np.ndarray) -> np.ndarray:
-        """Q t = t − V K Vᵀ t (the A5 Woodbury term in the whitened space)."""
+    @property
+    def qw(self) -> np.ndarray:
+        """Q L⁻¹ C = W − V K VᵀW (RCM order; built on request, for the uncertainty)."""
         if self.v is None:
-            return t
-        return t - _mm(self.v, self.k @ _tmm(self.v, t))
+            return self.w
+        return self.w - _mm(self.v, self.k @ self.vtw)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """N⁻¹ rhs (A5 included); rhs (unknowns,) or (unknowns, k), internal order.
 
-        x_P = S⁻¹ (r_P − Wᵀ Q L⁻¹ r_b), x_b = L⁻ᵀ Q (L⁻¹ r_b − W x_P): one forward and one backward
-        banded substitution per column with the factor of this heading (no new factorisation).
+        With t = L⁻¹ r_b (one forward banded substitution) and the small products Vᵀt, Wᵀt:
+        x_P = S⁻¹ (r_P − Wᵀ Q t), Wᵀ Q t = Wᵀt − (VᵀW)ᵀ K Vᵀt, and
+        x_b = L⁻ᵀ Q (t − W x_P) = L⁻ᵀ (t − V K (Vᵀt − VᵀW x_P) − W x_P) (one backward substitution):
+        the tall arrays enter through one product Fᵀt and one F y (F = [V, W]).
         """
         rhs = np.asarray(rhs, dtype=np.float64)
         vec = rhs.ndim == 1
         rhs = rhs.reshape(rhs.shape[0], -1)
         nb = 2 * self.st.n
         t = self._fwd(rhs[:nb])
-        x_p = cho_solve(self.schur, rhs[nb:] - _tmm(self.qw, t), check_finite=False)
-        x_b = self._bwd(self._q(t - _mm(self.w, x_p)))
+        ft = _tmm(self.fw, t)                                    # [Vᵀt; Wᵀt]
+        a5 = self.a5
+        wqt = ft[a5:]
+        if a5:
+            wqt = wqt - self.vtw.T @ (self.k @ ft[:a5])
+        x_p = cho_solve(self.schur, rhs[nb:] - wqt, check_finite=False)
+        y = x_p
+        if a5:
+            y = np.concatenate([self.k @ (ft[:a5] - self.vtw @ x_p), x_p], axis=0)
+        x_b = self._bwd(t - _mm(self.fw, y))
         out = np.concatenate([x_b, x_p], axis=0)
         return out[:, 0] if vec else out
 
