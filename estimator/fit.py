@@ -117,7 +117,7 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading) -> Estimate:
         # Pairs from a constant-rate track can be off when the rate varies. Fit the heading without
         # loop closure first; keep whichever heading's DVL-only track closes better (truth-free).
         free = dataclasses.replace(problem, objectives=tuple(o for o in config.objectives if o != "A4"))
-        free_search = HeadingSearch(obs=obs, problem=free, basis=psi_basis, eq10=config.eq10)
+        free_search = search.with_problem(free)
         free_result = _outer(free_search, config, c0)
         solves += free_result.inner_solves
         loop, problem, search, c_new = _repair(obs, config, loop, problem, search, free_result.c_free,
@@ -219,7 +219,7 @@ def _irls(obs, config: FitConfig, problem, search, result):
         if omega.get("A4") is not None and base_whiten is not None:
             changes["pair_whiten"] = base_whiten * np.sqrt(omega["A4"])[:, None, None]
         problem = dataclasses.replace(base, **changes)
-        search = HeadingSearch(obs=obs, problem=problem, basis=search.basis, eq10=config.eq10)
+        search = search.with_problem(problem)
         result = _outer(search, config, c_free)
         solves += result.inner_solves
         c_free = result.c_free
@@ -309,7 +309,7 @@ def _repair(obs, config, loop, problem, search, c_free, weights):
     """Re-pair on the DVL-only track under heading ``c_free`` if it closes better than the current
     pairs' track; returns (loop, problem, search, c_free or None if nothing changed)."""
     c = search.full(c_free)
-    points = sounding_track(obs, search.basis_ping @ c, search.dbasis_ping @ c)
+    points = sounding_track(obs, search.basis_ping @ c, search.dbasis_ping @ c, search.integrator)
     current = closure_objective(obs, config, loop.rate_rad_s, points=loop.track_b_m)
     if closure_objective(obs, config, loop.rate_rad_s, points=points) >= current:
         return loop, problem, search, None
@@ -321,7 +321,7 @@ def _repair(obs, config, loop, problem, search, c_free, weights):
             and np.allclose(new.alpha, loop.alpha, atol=1e-3):
         return loop, problem, search, None
     problem = dataclasses.replace(problem, **_pair_rows(new, weights))
-    search = HeadingSearch(obs=obs, problem=problem, basis=search.basis, eq10=config.eq10)
+    search = search.with_problem(problem)
     return new, problem, search, c_free
 
 
@@ -408,12 +408,12 @@ def _fit_known_heading(survey: Survey, config: FitConfig, pairs, heading, start:
     psi = np.interp(t, t_h, psi_h)
     rate = np.interp(t, t_h, rate_h)
     if loop is not None and loop.source.startswith("track"):       # pair on the track of this heading
-        points = sounding_track(obs, psi, rate)
+        points = sounding_track(obs, psi, rate, search.integrator)
         try:
             new = pairs_on_track(obs, config, loop.rate_rad_s, points=points)
             loop = new
             problem = dataclasses.replace(problem, **_pair_rows(new, weights))
-            search = HeadingSearch(obs=obs, problem=problem, basis=psi_basis, eq10=config.eq10)
+            search = search.with_problem(problem)
         except EstimatorError as exc:
             warnings.append(f"pairs on the known heading's track failed ({exc}); kept the first pairs")
     sol = search.evaluate_heading(psi, rate)

@@ -14,6 +14,7 @@ clamped knots B_ψ(t_1) = e_1, so the first control point is fixed at 0 and the 
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 
@@ -49,6 +50,13 @@ class HeadingSearch:
         # Eq. 10's interval integrals are linear in the integrand and depend only on the ping
         # times: one sparse operator for every heading (no cumulative sum per evaluation)
         self.integrator = segment_integrator(self.obs)
+
+    def with_problem(self, problem: inner.InnerProblem) -> HeadingSearch:
+        """The same search (observations, heading basis, Eq. 10 form) for another inner problem:
+        the heading basis at the pings and the Eq. 10 integrator are shared, not rebuilt."""
+        other = copy.copy(self)
+        other.problem, other.inner_solves, other._cache = problem, 0, {}
+        return other
 
     @property
     def n_free(self) -> int:
