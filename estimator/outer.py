@@ -138,35 +138,44 @@ def varpro(search: HeadingSearch, c0_free: np.ndarray, tol: float, max_iteration
     (:meth:`HeadingSearch.normal_equations`; the heading has few control points, and κ(J) ≈ 20–30
     on the paper's surveys, so the normal equations lose nothing), solves
     (JᵀJ + λ diag JᵀJ) δ = −Jᵀr, and accepts c + δ if the cost falls (λ shrinks), else raises λ.
-    It stops when the linear model predicts a relative cost reduction ≤ ``tol`` (or the step is
-    ≤ ``tol`` relative to c) *before* evaluating the trial point: MINPACK's ``lmder`` (through
-    ``least_squares(method="lm")``) evaluates one more inner solve and one more Jacobian after the
-    last useful step, two of the nine factorisations of a fit on the paper's surveys.
+    It stops when the Gauss–Newton step (λ = 0) is predicted by the linear model to lower the cost
+    by ≤ ``tol`` relative (or is ≤ ``tol`` relative to c), *before* evaluating that trial point:
+    MINPACK's ``lmder`` (through ``least_squares(method="lm")``, which this replaced) evaluates one
+    more inner solve and one more Jacobian after the last useful step, two of the nine
+    factorisations of a fit on the paper's surveys.
     """
     start = time.perf_counter()
     c = np.asarray(c0_free, dtype=np.float64).copy()
     f = search.cost(c)
     lam, iterations, converged, message = 0.0, 0, False, "max iterations reached"
+
+    def damped_step(jtj, jtr, lam):
+        try:
+            step = np.linalg.solve(jtj + lam * np.diag(np.maximum(np.diag(jtj), 1e-300)), -jtr)
+        except np.linalg.LinAlgError:
+            return None, 0.0
+        if not np.all(np.isfinite(step)):
+            return None, 0.0
+        return step, float(-(2.0 * jtr @ step + step @ jtj @ step))   # ‖r‖² − ‖r + J δ‖²
+
     for iterations in range(1, max_iterations + 1):  # noqa: B007 - reported
         jtj, jtr = search.normal_equations(c)
-        scale = np.maximum(np.diag(jtj), 1e-300)
+        step, predicted = damped_step(jtj, jtr, 0.0)                  # the Gauss–Newton step
+        if step is not None and (predicted <= tol * f
+                                 or np.linalg.norm(step) <= tol * (np.linalg.norm(c) + tol)):
+            converged, message = True, "predicted relative cost reduction below tolerance"
+            break
         while True:
-            try:
-                step = np.linalg.solve(jtj + lam * np.diag(scale), -jtr)
-            except np.linalg.LinAlgError:
-                step = None
-            if step is not None and np.all(np.isfinite(step)):
-                predicted = -(2.0 * jtr @ step + step @ jtj @ step)    # ‖r‖² − ‖r + J δ‖²
-                if predicted <= tol * f or np.linalg.norm(step) <= tol * (np.linalg.norm(c) + tol):
-                    converged, message = True, "predicted relative cost reduction below tolerance"
-                    break
+            if lam > 0.0 or step is None:
+                step, predicted = damped_step(jtj, jtr, lam)
+            if step is not None:
                 f_new = search.cost(c + step)
                 if f_new < f:
                     c, f = c + step, f_new
                     lam = 0.0 if lam <= 1e-6 else lam / 10.0
                     break
-            if lam > 1e12:
-                converged, message = True, "no decrease along any damped step (at a minimum)"
+            if lam > 1e12:   # no damped step lowers the cost: at the rounding floor of the minimum
+                converged, message = True, "no decrease along any damped step"
                 break
             lam = max(1e-6, 10.0 * lam)
         if converged:
