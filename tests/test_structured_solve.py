@@ -132,6 +132,25 @@ def test_lower_to_upper_band_storage(u, m, seed):
         assert np.all(upper[u - k, :k] == 0)
 
 
+def test_varpro_reaches_the_minimum_scipy_least_squares_finds():
+    # our LM on the VP normal equations against MINPACK's LM (scipy) on the explicit Jacobian,
+    # from the same start on the same search: the same minimum, in fewer inner factorisations
+    from scipy.optimize import least_squares
+
+    from estimator import outer
+
+    ref_search = SEARCH.with_problem(PROBLEM)
+    ref = least_squares(ref_search.residual, C0, jac=ref_search.jacobian, method="lm",
+                        ftol=1e-12, xtol=1e-12, gtol=1e-12)
+    ours_search = SEARCH.with_problem(PROBLEM)
+    ours = outer.varpro(ours_search, C0, 1e-12, 200)
+    assert ours.converged
+    ours_cost = ours_search.cost(ours.c_free)
+    assert abs(ours_cost - 2 * ref.cost) <= 1e-9 * ours_cost
+    np.testing.assert_allclose(ours.c_free, ref.x, rtol=1e-5, atol=1e-7 * np.abs(ref.x).max())
+    assert ours_search.inner_solves < ref_search.inner_solves
+
+
 def test_falls_back_to_the_generic_path_when_not_banded(monkeypatch):
     problem = dataclasses.replace(PROBLEM)                   # a fresh problem: no cached structure
     monkeypatch.setattr(structured, "MAX_BANDWIDTH", 0)
