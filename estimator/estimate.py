@@ -242,44 +242,79 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-def read_estimate(path: str | Path) -> Estimate:
-    """Read an estimate written by :meth:`Estimate.write_netcdf`."""
-    import xarray as xr
+# the estimate file's variables: name → (dimensions, units; None: not checked), as written by
+# Estimate.to_dataset; the covariances and flags are optional
+_ESTIMATE_VARIABLES = {
+    "t_s": (1, "s"), "ping_index": (1, None), "sounding_b_m": (2, "m"), "position_knots_s": (1, "s"),
+    "position_control_m": (2, "m"), "heading_knots_s": (1, "s"), "heading_control_rad": (1, "rad"),
+    "pairs": (2, None), "vehicle_t_s": (1, "s"), "vehicle_pos_b_m": (2, "m"),
+    "vehicle_yaw_b_rad": (1, "rad"),
+}
+_ESTIMATE_OPTIONAL = {"sounding_cov_b_m2": 3, "sounding_shape_cov_b_m2": 3, "position_control_cov_m2": 2,
+                      "heading_control_cov_rad2": 2}
 
-    path = Path(path)
-    if not path.is_file():
-        raise EstimatorError(f"estimate file {str(path)!r} does not exist")
-    where = f"estimate file {str(path)!r}"
-    try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            ds = ds.load()
-    except Exception as exc:  # a damaged or foreign file: OSError, ValueError, ... from netCDF4/xarray
-        raise EstimatorError(f"{where} is not a readable NetCDF-4 file "
-                             f"({type(exc).__name__}: {exc})") from exc
-    if ds.attrs.get("format") != "iceberg-auv-estimate":
-        raise EstimatorError(f"{str(path)!r}: format = {ds.attrs.get('format')!r}, expected "
-                             "'iceberg-auv-estimate'")
-    try:
-        a = {name: np.asarray(ds[name].values) for name in ds.data_vars}
+
+def read_estimate(path: str | Path) -> Estimate:
+    """Read an estimate written by :meth:`Estimate.write_netcdf`.
+
+    Opened through :func:`estimator.netcdf_read.read_netcdf`, like surveys and truths: a missing,
+    empty, truncated, damaged or foreign file, or a variable of the wrong type, dimensionality or
+    units, raises :class:`~estimator.errors.SurveyError` (an EstimatorError) naming the file and
+    the variable or attribute; no descriptor leaks and a damaged HDF5 heap does not hang.
+    """
+    from estimator.errors import SurveyError
+    from estimator.netcdf_read import check_format, read_netcdf, read_variable
+
+    def parse(ds, file_size: int) -> Estimate:
+        root = check_format(ds, "iceberg-auv-estimate", "1")
+
+        def variable(name: str, ndim: int, units: str | None, as_float: bool = True) -> np.ndarray:
+            if name not in ds.variables:
+                raise SurveyError(f"variable {name!r} is missing")
+            return read_variable(ds.variables[name], f"variable {name!r}", ndim=ndim, units=units,
+                                 file_size=file_size, as_float=as_float)
+
+        def attribute(name: str):
+            if name not in root:
+                raise SurveyError(f"root attribute {name!r} is missing")
+            return root[name]
+
+        def json_attribute(name: str):
+            value = attribute(name)
+            try:
+                return json.loads(value)
+            except (TypeError, ValueError) as exc:
+                raise SurveyError(f"root attribute {name!r} is not JSON ({exc})") from exc
+
+        a = {name: variable(name, ndim, units) for name, (ndim, units) in _ESTIMATE_VARIABLES.items()}
+        a.update({name: variable(name, ndim, None) for name, ndim in _ESTIMATE_OPTIONAL.items()
+                  if name in ds.variables})
+        flags = {str(name)[5:]: variable(str(name), 1, None, as_float=False)
+                 for name in ds.variables if str(name).startswith("flag_")}
+        for name, value in a.items():
+            bad = ~np.isfinite(value)
+            if bad.any():
+                index = tuple(int(i) for i in np.argwhere(bad)[0])
+                raise SurveyError(f"variable {name!r}{list(index)} = {value[index]!r} is not finite")
+        try:
+            config = FitConfig.from_dict(json_attribute("config"))
+        except EstimatorError as exc:
+            raise SurveyError(f"root attribute 'config': {exc}") from exc
         return Estimate(
-            config=FitConfig.from_dict(json.loads(ds.attrs["config"])), t_s=a["t_s"],
-            ping_index=a["ping_index"].astype(np.int64), sounding_b_m=a["sounding_b_m"],
-            position_knots_s=a["position_knots_s"], position_degree=int(ds.attrs["position_degree"]),
-            position_control_m=a["position_control_m"], heading_knots_s=a["heading_knots_s"],
-            heading_degree=int(ds.attrs["heading_degree"]), heading_control_rad=a["heading_control_rad"],
-            costs=json.loads(ds.attrs["costs"]), pairs=a["pairs"].reshape(-1, 3),
-            vehicle_t_s=a["vehicle_t_s"], vehicle_pos_b_m=a["vehicle_pos_b_m"],
-            vehicle_yaw_b_rad=a["vehicle_yaw_b_rad"], diagnostics=json.loads(ds.attrs["diagnostics"]),
+            config=config, t_s=a["t_s"], ping_index=a["ping_index"].astype(np.int64),
+            sounding_b_m=a["sounding_b_m"], position_knots_s=a["position_knots_s"],
+            position_degree=int(attribute("position_degree")), position_control_m=a["position_control_m"],
+            heading_knots_s=a["heading_knots_s"], heading_degree=int(attribute("heading_degree")),
+            heading_control_rad=a["heading_control_rad"], costs=json_attribute("costs"),
+            pairs=a["pairs"].reshape(-1, 3), vehicle_t_s=a["vehicle_t_s"],
+            vehicle_pos_b_m=a["vehicle_pos_b_m"], vehicle_yaw_b_rad=a["vehicle_yaw_b_rad"],
+            diagnostics=json_attribute("diagnostics"),
             sounding_cov_b_m2=a.get("sounding_cov_b_m2"),
             sounding_shape_cov_b_m2=a.get("sounding_shape_cov_b_m2"),
             position_control_cov_m2=a.get("position_control_cov_m2"),
             heading_control_cov_rad2=a.get("heading_control_cov_rad2"),
-            flags={name[5:]: (a[name].astype(bool) if name.endswith("_rejected") else a[name])
-                   for name in a if name.startswith("flag_")},
+            flags={name: (value.astype(bool) if name.endswith("_rejected") else value.astype(np.float64))
+                   for name, value in flags.items()},
         )
-    except EstimatorError as exc:
-        raise EstimatorError(f"{where}: {exc}") from exc
-    except KeyError as exc:
-        raise EstimatorError(f"{where}: variable or attribute {exc} is missing") from exc
-    except Exception as exc:  # a wrong type or shape, bad JSON in an attribute, ...
-        raise EstimatorError(f"{where} is malformed ({type(exc).__name__}: {exc})") from exc
+
+    return read_netcdf(path, "estimate file", parse)

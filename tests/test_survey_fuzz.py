@@ -1,10 +1,11 @@
 """The NetCDF loaders on malformed input: every bad file raises the declared error class
-(SurveyError; EstimatorError for estimates) naming the file, the variable and, where it applies,
+(SurveyError, an EstimatorError) naming the file, the variable and, where it applies,
 the index and the value. No other exception, no hang, no leaked file handle.
 
 - Byte mutation: ``N_BYTE_CASES`` seeded mutations (bit flips, truncation, inserted, deleted,
   zeroed, random and copied blocks) of two valid survey files, read in a child process (a
-  library hang or crash cannot take the test run down; a per-case watchdog names the case).
+  library hang or crash cannot take the test run down; a per-case watchdog names the case); and
+  ``N_ESTIMATE_CASES`` of an estimate file (covariances and robust-loss flags included).
 - Structure-aware (hypothesis): a valid survey's xarray tree, mutated before writing (a dropped
   variable or group, a wrong shape, NaN/inf/sentinels at an index, a reversed or repeated time
   slice, wrong units, attributes of the wrong type, wrong data types), with the expected message.
@@ -145,12 +146,22 @@ def _open_fds() -> int | None:
         return None
 
 
+def _reader(name: str):
+    if name == "estimate":
+        from estimator.estimate import read_estimate
+
+        return read_estimate
+    return read_survey
+
+
 def run_byte_fuzz(seeds: list[Path], n: int, seed: int, out_dir: Path, progress: Path,
-                  start: int = 0) -> dict:
-    """Read ``n`` mutated copies of ``seeds``; classify each outcome. Runs in the child process.
-    ``start`` skips (generates but does not read) the first cases, to reproduce a later one."""
+                  start: int = 0, reader: str = "survey") -> dict:
+    """Read ``n`` mutated copies of ``seeds`` with ``reader`` ("survey": read_survey, "estimate":
+    read_estimate); classify each outcome. Runs in the child process. ``start`` skips (generates
+    but does not read) the first cases, to reproduce a later one."""
     import faulthandler
 
+    read = _reader(reader)
     rng = np.random.default_rng(seed)
     blobs = [p.read_bytes() for p in seeds]
     counts = {"survey": 0, "SurveyError": 0, "other": 0, "skipped": 0}
@@ -170,7 +181,7 @@ def run_byte_fuzz(seeds: list[Path], n: int, seed: int, out_dir: Path, progress:
             prog.flush()
             faulthandler.dump_traceback_later(CASE_TIMEOUT_S, exit=True)
             try:
-                read_survey(path)
+                read(path)
                 counts["survey"] += 1
             except SurveyError as exc:
                 counts["SurveyError"] += 1
@@ -187,13 +198,13 @@ def run_byte_fuzz(seeds: list[Path], n: int, seed: int, out_dir: Path, progress:
             "fds_before": fds_before, "fds_after": _open_fds(), "seconds": time.perf_counter() - t0}
 
 
-def test_byte_mutated_files_raise_only_survey_error(seed_files, tmp_path):
-    """≥ 1000 byte-mutated files: each reads as a Survey or raises SurveyError naming the file."""
+def _byte_fuzz(seeds: list[Path], n: int, seed: int, tmp_path: Path, reader: str) -> tuple[dict, str]:
+    """Run :func:`run_byte_fuzz` in a child process; fail on a hang or crash naming the case."""
     out = tmp_path / "result.json"
     progress = tmp_path / "progress.txt"
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--n", str(N_BYTE_CASES),
-           "--seed", str(BYTE_SEED), "--dir", str(tmp_path), "--progress", str(progress), "--out", str(out),
-           *map(str, seed_files.values())]
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--n", str(n), "--seed", str(seed),
+           "--reader", reader, "--dir", str(tmp_path), "--progress", str(progress), "--out", str(out),
+           *map(str, seeds)]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=HERE,
                              env=_child_env())
@@ -204,16 +215,45 @@ def test_byte_mutated_files_raise_only_survey_error(seed_files, tmp_path):
         last = progress.read_text().splitlines()[-1:] if progress.exists() else []
         pytest.fail(f"byte fuzz child exited {res.returncode} (hang watchdog or crash) at case {last}:\n"
                     f"{res.stderr[-3000:]}")
-    report = json.loads(out.read_text())
+    return json.loads(out.read_text()), res.stderr
+
+
+def _check_fuzz_report(report: dict, stderr: str, n: int) -> None:
     counts = report["counts"]
-    assert sum(counts.values()) == N_BYTE_CASES
+    assert sum(counts.values()) == n
     assert counts["other"] == 0, report["others"][:5]
     assert not report["unnamed"], report["unnamed"][:5]
     # the mutations reach both outcomes: most damage is caught, some (raw data) reads fine
-    assert counts["SurveyError"] > N_BYTE_CASES // 2 and counts["survey"] > 0, counts
+    assert counts["SurveyError"] > n // 2 and counts["survey"] > 0, counts
     if report["fds_before"] is not None:      # no leaked file handles (Linux)
         assert report["fds_after"] <= report["fds_before"] + 2, report
-    assert "HDF5-DIAG" not in res.stderr      # the C libraries print nothing either
+    assert "HDF5-DIAG" not in stderr          # the C libraries print nothing either
+
+
+def test_byte_mutated_files_raise_only_survey_error(seed_files, tmp_path):
+    """≥ 1000 byte-mutated files: each reads as a Survey or raises SurveyError naming the file."""
+    report, stderr = _byte_fuzz(list(seed_files.values()), N_BYTE_CASES, BYTE_SEED, tmp_path, "survey")
+    _check_fuzz_report(report, stderr, N_BYTE_CASES)
+
+
+N_ESTIMATE_CASES = 300
+
+
+def test_byte_mutated_estimate_files_raise_only_survey_error(tmp_path):
+    """Byte-mutated copies of an estimate file with covariances and robust-loss flags: each reads
+    as an Estimate or raises SurveyError (an EstimatorError) naming the file."""
+    from synthetic import make_survey
+
+    from estimator import fit, method_preset
+
+    syn = make_survey(dvl_rate_hz=0.5, loop_period_s=400.0)
+    config = method_preset("paper").replace(sounding_interval_s=4.0, pair_source="track",
+                                            robust_loss="huber", robust_iterations=2)
+    seed_file = fit(syn.survey, config).write_netcdf(tmp_path / "estimate.nc")
+    cases = tmp_path / "cases"
+    cases.mkdir()
+    report, stderr = _byte_fuzz([seed_file], N_ESTIMATE_CASES, BYTE_SEED + 1, cases, "estimate")
+    _check_fuzz_report(report, stderr, N_ESTIMATE_CASES)
 
 
 # ---- structure-aware mutation (hypothesis) ------------------------------------------------------------
@@ -706,12 +746,13 @@ def test_read_estimate_bad_files(seed_files, tmp_path):
     cut.write_bytes(seed_files["full"].read_bytes()[:5000])
     with pytest.raises(EstimatorError, match=r"estimate file '.*cut\.nc'"):
         read_estimate(cut)
-    with pytest.raises(EstimatorError, match=r"format = 'iceberg-auv-survey', expected "
-                                             r"'iceberg-auv-estimate'"):
+    with pytest.raises(SurveyError, match=r"format = 'iceberg-auv-survey'; expected "
+                                          r"'iceberg-auv-estimate'"):
         read_estimate(seed_files["full"])
     partial = tmp_path / "partial.nc"
-    xr.Dataset({"t_s": ("n", np.arange(3.0))}, attrs={"format": "iceberg-auv-estimate"}).to_netcdf(partial)
-    with pytest.raises(EstimatorError, match=r"estimate file '.*partial\.nc'.*'config'"):
+    xr.Dataset({"t_s": ("sounding", np.arange(3.0), {"units": "s"})},
+               attrs={"format": "iceberg-auv-estimate", "format_version": "1"}).to_netcdf(partial)
+    with pytest.raises(SurveyError, match=r"estimate file '.*partial\.nc': variable 'ping_index' is missing"):
         read_estimate(partial)
 
 
@@ -725,9 +766,10 @@ def _worker(argv: list[str]) -> int:
     ap.add_argument("--progress", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--start", type=int, default=0)
+    ap.add_argument("--reader", choices=("survey", "estimate"), default="survey")
     ap.add_argument("seeds", type=Path, nargs="+")
     a = ap.parse_args(argv)
-    report = run_byte_fuzz(a.seeds, a.n, a.seed, a.dir, a.progress, a.start)
+    report = run_byte_fuzz(a.seeds, a.n, a.seed, a.dir, a.progress, a.start, a.reader)
     a.out.write_text(json.dumps(report))
     return 0
 
