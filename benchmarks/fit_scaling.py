@@ -1,7 +1,7 @@
 """How the estimator's cost grows with the number of soundings n.
 
     python -m benchmarks.fit_scaling [--sizes 500 1000 2000 11400 50000] [--repeat 3] [--no-outer]
-                                     [--no-sweep]
+                                     [--no-sweep] [--gtsam-sizes 500 11400 | --no-gtsam]
 
 Side by side, in one run, on analytic surveys of the paper's size (an elliptical iceberg of
 ≈ 3.4 km perimeter circled once in ≈ 38 min) with the DVL rate raised to give n soundings (every
@@ -22,8 +22,10 @@ ping a sounding). Each size runs in its own subprocess (so its peak memory, ``ru
 Prints a Markdown table of times and ratios, the fitted time-scaling exponents (log–log slope),
 the wall time of the README's quick sweep (``python -m experiments.sweep`` in a subprocess, into a
 temporary folder), the issue's targets against what was measured, and the load average before and
-after (the machine may be shared). GTSAM's joint solve of the same cost is the separate
-:mod:`benchmarks.gtsam_joint` (optional extra ``bench``; minutes at n = 11 400).
+after (the machine may be shared). With GTSAM installed (optional extra ``bench``) it also runs
+:func:`benchmarks.gtsam_joint.compare` at ``--gtsam-sizes``: GTSAM's Levenberg–Marquardt on the same
+cost as one joint factor graph against our variable projection, from the same start (minutes at
+n = 11 400).
 """
 
 from __future__ import annotations
@@ -235,14 +237,36 @@ def quick_sweep_seconds() -> float:
         return time.perf_counter() - start
 
 
-def targets(rows: list[dict], sweep_s: float | None) -> str:
+def gtsam_rows(sizes: list[int]) -> list[dict] | None:
+    """:func:`benchmarks.gtsam_joint.compare` at each size, each in its own subprocess; None
+    without gtsam."""
+    try:
+        import gtsam  # noqa: F401
+    except ImportError:
+        return None
+    return [_subprocess(["--worker-gtsam", str(n)]) for n in sizes]
+
+
+def gtsam_table(rows: list[dict]) -> str:
+    lines = ["| n | ours: varpro (s) | GTSAM LM (s) | GTSAM graph build (s) | GTSAM iterations "
+             "| GTSAM / ours | our cost J | J at GTSAM's solution | relative difference |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['n']} | {r['ours_s']:.3f} | {r['gtsam_s']:.2f} | {r['gtsam_build_s']:.2f} "
+                     f"| {r['gtsam_iterations']} | {r['gtsam_s'] / r['ours_s']:.0f}× | {r['ours_cost']:.12g} "
+                     f"| {r['gtsam_cost']:.12g} | {r['relative_cost_difference']:.1e} |")
+    return "\n".join(lines)
+
+
+def targets(rows: list[dict], sweep_s: float | None, gtsam: list[dict] | None = None) -> str:
     """Issue 8's must-show targets against this run's measurements (only those it measured)."""
     import numpy as np
 
     by_n = {r["n"]: r for r in rows}
 
-    def near(target: float) -> int:          # the measured size closest to ``target`` (log scale)
-        return min(by_n, key=lambda n: abs(np.log(n / target)))
+    def near(target: float) -> dict | None:   # the measured size within 20 % of ``target``, if any
+        n = min(by_n, key=lambda n: abs(np.log(n / target)))
+        return by_n[n] if abs(np.log(n / target)) <= np.log(1.2) else None
 
     out = ["| measure | target | measured | met |", "|---|---|---|---|"]
 
@@ -250,11 +274,14 @@ def targets(rows: list[dict], sweep_s: float | None) -> str:
         out.append(f"| {name} | {target} | {value} | {'yes' if ok else 'NO'} |")
 
     if rows:
-        r = by_n[near(11400)]
-        add(f"whole fit at n = {r['n']}", "≤ 0.3 s", f"{r['fit_s']:.3f} s", r["fit_s"] <= 0.3)
-        r = by_n[near(50000)]
-        add(f"whole fit at n = {r['n']}", "≤ 1.5 s", f"{r['fit_s']:.3f} s", r["fit_s"] <= 1.5)
-        add(f"peak memory at n = {r['n']}", "≤ 1 GB", f"{r['peak_rss_mb']:.0f} MB", r["peak_rss_mb"] <= 1024)
+        r = near(11400)
+        if r is not None:
+            add(f"whole fit at n = {r['n']}", "≤ 0.3 s", f"{r['fit_s']:.3f} s", r["fit_s"] <= 0.3)
+        r = near(50000)
+        if r is not None:
+            add(f"whole fit at n = {r['n']}", "≤ 1.5 s", f"{r['fit_s']:.3f} s", r["fit_s"] <= 1.5)
+            add(f"peak memory at n = {r['n']}", "≤ 1 GB", f"{r['peak_rss_mb']:.0f} MB",
+                r["peak_rss_mb"] <= 1024)
         if len(rows) >= 2:
             n = np.array([q["n"] for q in rows], dtype=float)
             slope = np.polyfit(np.log(n), np.log([q["fit_s"] for q in rows]), 1)[0]
@@ -271,8 +298,12 @@ def targets(rows: list[dict], sweep_s: float | None) -> str:
             all(q["map_diff_m"] <= 1e-4 and q["cost_rel"] <= 1e-9 for q in rows))
     if sweep_s is not None:
         add("quick default sweep, wall time", "≤ 60 s", f"{sweep_s:.1f} s", sweep_s <= 60)
-    out.append("| GTSAM joint / ours, same cost, n = 11 400 | ≥ 50× | see `python -m benchmarks.gtsam_joint` "
-               "| |")
+    if gtsam:
+        g = max(gtsam, key=lambda r: r["n"])
+        ratio = g["gtsam_s"] / g["ours_s"]
+        add(f"GTSAM joint / ours, same cost (≤ 1e-6 rel.), n = {g['n']}", "≥ 50×",
+            f"{ratio:.0f}×, Δcost {g['relative_cost_difference']:.1e}",
+            ratio >= 50 and g["relative_cost_difference"] <= 1e-6)
     return "\n".join(out)
 
 
@@ -313,6 +344,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3, help="timings are medians of this many runs")
     parser.add_argument("--no-outer", action="store_true", help="skip the varpro vs gradient comparison")
     parser.add_argument("--no-sweep", action="store_true", help="skip timing the quick default sweep")
+    parser.add_argument("--gtsam-sizes", type=int, nargs="+", default=[500, 11400],
+                        help="sizes of the GTSAM comparison (needs the extra 'bench')")
+    parser.add_argument("--no-gtsam", action="store_true", help="skip the GTSAM comparison")
+    parser.add_argument("--worker-gtsam", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--worker-memory", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -322,13 +357,26 @@ def main(argv: list[str] | None = None) -> int:
     if args.worker_memory is not None:
         print(json.dumps(worker_memory(args.worker_memory)))
         return 0
+    if args.worker_gtsam is not None:
+        from benchmarks.gtsam_joint import compare
+
+        r = compare(args.worker_gtsam, 1e-12)
+        r["relative_cost_difference"] = abs(r["gtsam_cost"] - r["ours_cost"]) / r["ours_cost"]
+        print(json.dumps({k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in r.items()}))
+        return 0
     load0 = os.getloadavg()
     rows = run(args.sizes, args.repeat)
     sweep_s = None if args.no_sweep else quick_sweep_seconds()
+    gtsam = None if args.no_gtsam else gtsam_rows(args.gtsam_sizes)
     load1 = os.getloadavg()
     print(table(rows))
+    if gtsam:
+        print()
+        print(gtsam_table(gtsam))
+    elif not args.no_gtsam:
+        print("\n(GTSAM comparison skipped: gtsam is not installed; pip install -e '.[bench]')")
     print()
-    print(targets(rows, sweep_s))
+    print(targets(rows, sweep_s, gtsam))
     print(f"\nload average (1/5/15 min) before {load0[0]:.2f}/{load0[1]:.2f}/{load0[2]:.2f}, "
           f"after {load1[0]:.2f}/{load1[1]:.2f}/{load1[2]:.2f} on {os.cpu_count()} CPUs")
     if not args.no_outer:
