@@ -230,8 +230,9 @@ def _irls(obs, config: FitConfig, problem, search, result):
 
 def _noise_model(survey: Survey, obs, sol, weights) -> uncertainty.NoiseModel:
     """The noise the sampled covariance propagates: the DVL's as the survey states it; the INS rows'
-    as the fit's σ's (σ_2 less the DVL part it holds) with their residuals' correlation times."""
-    dvl = survey.dvl
+    as the fit's σ's (σ_2 less the DVL part it holds) with their residuals' correlation times; and
+    the INS velocity error the survey states (nav attributes; none stated: not propagated)."""
+    dvl, nav = survey.dvl, survey.nav
     interval = float(np.median(np.diff(obs.t_s)))
     tau = _residual_correlation_s(sol, obs)
     frac = dvl.displacement_noise_fraction or 0.0
@@ -245,7 +246,11 @@ def _noise_model(survey: Survey, obs, sol, weights) -> uncertainty.NoiseModel:
         dvl_white_m_s=dvl.velocity_noise_m_s or 0.0, ins_position_m=s1,
         ins_position_tau_s=tau.get("A1", interval),
         ins_velocity_m_s=float(np.sqrt(max(s2**2 - dvl_part**2, (0.1 * s2) ** 2))),
-        ins_velocity_tau_s=tau.get("A2", interval), range_m=dvl.range_noise_m or 0.0)
+        ins_velocity_tau_s=tau.get("A2", interval), range_m=dvl.range_noise_m or 0.0,
+        ins_schuler_velocity_m_s=nav.schuler_velocity_m_s or 0.0,
+        ins_gm_velocity_m_s=nav.velocity_error_m_s or 0.0,
+        ins_gm_tau_s=nav.velocity_error_tau_s or 600.0,
+        gps_t_s=tuple(float(t) for t in nav.gps_t_s))
 
 
 def _residual_correlation_s(sol, obs) -> dict[str, float]:

@@ -14,7 +14,9 @@ On disk (NetCDF-4, one group per sensor; see the README's "Bring your own data")
     /            attrs: format = "iceberg-auv-survey", format_version, source, ...
     /nav         dims (time, axis)  t_s, pos_ned_m, vel_ned_m_s, rpy_rad, [pos_raw_ned_m]
                  dims (fix, axis)   gps_t_s, gps_pos_ned_m
-                 attrs: drift_fraction (stated INS drift, fraction of distance), optional
+                 attrs: drift_fraction (stated INS drift, fraction of distance), and the stated
+                        INS velocity error: schuler_velocity_m_s, velocity_error_m_s,
+                        velocity_error_tau_s (all optional)
     /dvl         dims (ping, axis)  t_s, range_v_m, vel_v_m_s
                  attrs: noise_model, displacement_noise_fraction, velocity_noise_m_s,
                         range_noise_m, scale_factor_sigma, noise_block_s  (stated sensor noise)
@@ -147,6 +149,12 @@ class NavRecord:
     gps_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     gps_pos_ned_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     drift_fraction: float | None = None
+    # the stated INS velocity error (before the GPS back-smoothing, horizontal, per axis): the
+    # amplitude of its Schuler oscillation (84.4 min), and the σ and correlation time of a
+    # first-order Gauss–Markov part. The sampled covariance propagates it (estimator.uncertainty).
+    schuler_velocity_m_s: float | None = None
+    velocity_error_m_s: float | None = None
+    velocity_error_tau_s: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("t_s", "pos_ned_m", "vel_ned_m_s", "rpy_rad", "gps_t_s", "gps_pos_ned_m"):
@@ -166,6 +174,9 @@ class NavRecord:
         check_shape("nav.gps_pos_ned_m", self.gps_pos_ned_m, (self.gps_t_s.size, 3))
         check_finite("nav.gps_pos_ned_m", self.gps_pos_ned_m)
         check_scalar("nav.drift_fraction", self.drift_fraction)
+        check_scalar("nav.schuler_velocity_m_s", self.schuler_velocity_m_s)
+        check_scalar("nav.velocity_error_m_s", self.velocity_error_m_s)
+        check_scalar("nav.velocity_error_tau_s", self.velocity_error_tau_s, positive=True)
         for name in ("t_s", "pos_ned_m", "vel_ned_m_s", "rpy_rad", "pos_raw_ned_m", "gps_t_s",
                      "gps_pos_ned_m"):
             value = getattr(self, name)
@@ -385,7 +396,7 @@ _VARS: dict[str, dict[str, tuple[tuple[str, ...], str, str]]] = {
 }
 
 _ATTRS = {
-    "nav": ("drift_fraction",),
+    "nav": ("drift_fraction", "schuler_velocity_m_s", "velocity_error_m_s", "velocity_error_tau_s"),
     "dvl": ("noise_model", "displacement_noise_fraction", "velocity_noise_m_s", "range_noise_m",
             "scale_factor_sigma", "noise_block_s"),
     "multibeam": ("range_noise_m",),

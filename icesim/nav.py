@@ -29,6 +29,11 @@ class NavError:
 
     vel_err_ned_m_s: np.ndarray
     pos_err_ned_m: np.ndarray
+    # the drawn model's absolute sizes (m/s, per axis): the Schuler amplitude and the σ of the
+    # Gauss–Markov part after the scaling to drift × distance, and that part's correlation time
+    schuler_velocity_m_s: float = 0.0
+    random_velocity_m_s: float = 0.0
+    correlation_s: float = 600.0
 
     @property
     def end_error_ned_m(self) -> np.ndarray:
@@ -77,7 +82,9 @@ def draw_nav_error(t_s: np.ndarray, distance_m: float, drift_fraction: float,
         scale = drift_fraction * distance_m / end
         vel *= scale
         pos *= scale
-    return NavError(vel, pos)
+        return NavError(vel, pos, schuler_velocity_m_s=schuler_ratio * scale,
+                        random_velocity_m_s=random_error_ratio * scale, correlation_s=correlation_s)
+    return NavError(vel, pos, correlation_s=correlation_s)
 
 
 def make_nav_record(t_s: np.ndarray, true_pos_ned_m: np.ndarray, true_vel_ned_m_s: np.ndarray,
@@ -95,4 +102,8 @@ def make_nav_record(t_s: np.ndarray, true_pos_ned_m: np.ndarray, true_vel_ned_m_
         gps_t_s=np.array([t_s[0], t_s[-1]]),
         gps_pos_ned_m=np.stack([true_pos_ned_m[0], true_pos_ned_m[-1]]),
         drift_fraction=float(drift_fraction),
+        # the INS's stated velocity error, as a spec sheet would give it (here the drawn model's)
+        schuler_velocity_m_s=float(error.schuler_velocity_m_s),
+        velocity_error_m_s=float(error.random_velocity_m_s),
+        velocity_error_tau_s=float(error.correlation_s),
     )

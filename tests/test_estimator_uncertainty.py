@@ -227,3 +227,40 @@ def test_sampled_covariance_matches_the_analytic_one_for_white_noise():
     assert abs(b.mean() / a.mean() - 1) < 0.05
     again = unc.sampled_covariance(search, c_free, white, samples=3000, seed=1)
     assert np.array_equal(again.sounding_shape_b_m2, sampled.sounding_shape_b_m2)
+
+
+def test_stated_ins_error_draws_are_back_smoothed_and_consistent():
+    """The stated INS velocity error (Schuler + Gauss–Markov): its integral is the position error,
+    zero at the GPS fixes (linear back-smoothing), and the velocity error the position's derivative."""
+    t = np.linspace(0.0, 2500.0, 2501)
+    noise = unc.NoiseModel(dvl_model="paper", dvl_fraction=0.0, dvl_block_s=1.0, dvl_scale_sigma=0.0,
+                           dvl_white_m_s=0.0, ins_position_m=0.0, ins_position_tau_s=1.0,
+                           ins_velocity_m_s=0.0, ins_velocity_tau_s=1.0, ins_schuler_velocity_m_s=0.05,
+                           ins_gm_velocity_m_s=0.005, ins_gm_tau_s=600.0, gps_t_s=(0.0, 2500.0))
+    pos, vel = unc._smoothed_ins_error(np.random.default_rng(3), t, noise, 64)
+    assert pos.shape == vel.shape == (t.size, 2, 64)
+    assert np.abs(pos[[0, -1]]).max() < 1e-9                           # zero at both fixes
+    # the position is the trapezoid integral of the velocity (the smoothing line's slope included)
+    steps = np.diff(pos, axis=0) / np.diff(t)[:, None, None]
+    assert np.abs(steps - 0.5 * (vel[1:] + vel[:-1])).max() < 1e-9
+    assert 0.5 < np.abs(pos).max() < 200                                # metres, not mm or km
+    # no stated error: nothing drawn
+    plain = dataclasses.replace(noise, ins_schuler_velocity_m_s=0.0, ins_gm_velocity_m_s=0.0)
+    zero_pos, zero_vel = unc._smoothed_ins_error(np.random.default_rng(3), t, plain, 4)
+    assert not zero_pos.any() and not zero_vel.any()
+
+
+def test_stated_ins_error_widens_the_sampled_covariance():
+    """A survey that states its INS velocity error gets a larger predicted map error than one that
+    does not (the stated error enters A1 and A2; the fit itself is unchanged)."""
+    base = NOISY.survey
+    stated = dataclasses.replace(base, nav=dataclasses.replace(
+        base.nav, schuler_velocity_m_s=0.5, velocity_error_m_s=0.05, velocity_error_tau_s=60.0))
+    config = method_preset("full").replace(sounding_interval_s=2.0, covariance_samples=100,
+                                           variance_iterations=1)
+    pairs = exact_pairs(NOISY, build_observations(base, 2.0).t_s)
+    plain_est, stated_est = (fit(s, config, pairs=pairs) for s in (base, stated))
+    assert np.allclose(plain_est.sounding_b_m, stated_est.sounding_b_m)
+    a = np.trace(plain_est.sounding_shape_cov_b_m2, axis1=1, axis2=2).mean()
+    b = np.trace(stated_est.sounding_shape_cov_b_m2, axis1=1, axis2=2).mean()
+    assert b > 1.2 * a

@@ -63,3 +63,30 @@ def test_dvl_miss_is_a_clear_scenario_error():
 
     with pytest.raises(ScenarioError, match=r"DVL ping 0 .*dvl\.max_range_m = 5\.0"):
         _dvl(max_range_m=5.0)
+
+
+def test_nav_states_the_drawn_ins_velocity_error():
+    """The nav record states the INS velocity error it was drawn with: a Schuler amplitude and a
+    Gauss–Markov σ in the scenario's ratio, the scenario's correlation time; the smoothed velocity
+    error stays within what they allow; no noise, nothing stated."""
+    from icesim.nav import draw_nav_error, make_nav_record
+
+    sc = preset("small")
+    t = np.arange(0.0, 1800.0, 0.5)
+    truth_pos = np.zeros((t.size, 3))
+    truth_vel = np.zeros((t.size, 3))
+    for seed in range(3):
+        err = draw_nav_error(t, 3000.0, 0.02, np.random.default_rng(seed), schuler_ratio=sc.nav.schuler_ratio,
+                             random_error_ratio=sc.nav.random_error_ratio,
+                             correlation_s=sc.nav.error_correlation_s)
+        nav = make_nav_record(t, truth_pos, truth_vel, np.zeros((t.size, 3)), err, 0.02)
+        assert nav.schuler_velocity_m_s > 0
+        assert np.isclose(nav.velocity_error_m_s / nav.schuler_velocity_m_s,
+                          sc.nav.random_error_ratio / sc.nav.schuler_ratio)
+        assert nav.velocity_error_tau_s == sc.nav.error_correlation_s
+        # the bias is smoothed away; what is left is S − mean S (≤ 2 A) plus the Gauss–Markov part
+        bound = 2 * nav.schuler_velocity_m_s + 10 * nav.velocity_error_m_s
+        assert 0.2 * bound < np.abs(nav.vel_ned_m_s[:, :2]).max() < bound
+    off = draw_nav_error(t, 3000.0, 0.02, np.random.default_rng(0), enabled=False)
+    nav = make_nav_record(t, truth_pos, truth_vel, np.zeros((t.size, 3)), off, 0.02)
+    assert nav.schuler_velocity_m_s == 0 and nav.velocity_error_m_s == 0
