@@ -47,7 +47,6 @@ class Covariance:
     heading_control_rad2: np.ndarray   # (N_ψ, N_ψ)
     variance_factor: float             # σ₀² applied
     variance_factor_a_posteriori: float  # r̂ᵀr̂ / (rows − unknowns), reported either way
-    ins_variance_scale: tuple[float, float] | None = None  # sampled: the INS (A1, A2) variance scales
 
 
 def band_inverse_diagonals(chol_band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -328,7 +327,7 @@ def _smoothed_ins_error(rng: np.random.Generator, t_s: np.ndarray, noise: NoiseM
 
 
 def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: int = 200,
-                       seed: int = 0, weighting: str = "sigma", match_ins: bool = False) -> Covariance:
+                       seed: int = 0, weighting: str = "sigma") -> Covariance:
     """Covariance of the fit from the sensors' noise model, by linearised sampling.
 
     ``samples`` data perturbations δy are drawn from ``noise`` (a seeded Generator: the same fit
@@ -340,15 +339,11 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
     autocorrelated INS errors. With white noise at the fit's own weights both agree (to sampling
     error, √(2/samples) relative).
 
-    The sources (DVL velocity and range; INS position rows A1 and velocity rows A2, as AR(1)
-    errors of the fit's σ's; loop pairs A4; and the INS velocity error the survey states, drawn by
-    :func:`_smoothed_ins_error` and entering A1 and A2 consistently, as the navigation's own error
-    does) are drawn separately, so each one's contribution is known. ``match_ins`` rescales the two
-    INS variances so that the residual sums of squares of A1 and A2 that the noise model predicts
-    *after the fit* (the linearised residual (A N⁻¹AᵀW − I) δy + J_vp δc of each draw: what the
-    position spline and the heading absorb leaves no residual) equal the fit's actual ones, a
-    variance-component estimate under the correlated model; the scales are returned in
-    ``Covariance.ins_variance_scale``.
+    The sources: DVL velocity and range; INS position rows A1 and velocity rows A2 as AR(1) errors
+    of the fit's σ's (what the residuals show); loop pairs A4; and the INS velocity error the
+    survey states (nav attributes), drawn by :func:`_smoothed_ins_error` and entering A1 and A2
+    consistently, as the navigation's own error does: the position spline absorbs most of it, and
+    what it cannot follow reaches the map through the heading, leaving little residual.
     """
     obs, problem = search.obs, search.problem
     sol, _ = search.evaluate(c_free)
@@ -358,8 +353,7 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
     c = search.full(c_free)
     psi_ping = search.basis_ping @ c
     rows = sol.rows
-    sources = ("dvl", "ins_position", "ins_velocity", "pairs", "ins_stated")
-    wg = np.zeros((sol.residual.size, len(sources), k))   # whitened δy of each source's draws
+    wg = np.zeros((sol.residual.size, k))                 # whitened δy of the draws, all sources
     # DVL velocity errors at the pings, horizontal NED, (m, 2, k) (isotropic in the plane, so the
     # v → I rotation of a block's draw is immaterial)
     t = obs.t_ping_s
@@ -377,13 +371,13 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
     dr = noise.range_m * beam[:, :, None] * rng.standard_normal((t.size, 1, k))
     if "A1" in rows:
         sw = np.sqrt(problem.w1)[:, None, None]
-        wg[rows["A1"], 0] = (sw * dr[obs.sel]).reshape(2 * n, k)
-        wg[rows["A1"], 1] = (sw * _ar1(rng, obs.t_s, noise.ins_position_m, noise.ins_position_tau_s,
+        wg[rows["A1"]] = (sw * dr[obs.sel]).reshape(2 * n, k)
+        wg[rows["A1"]] += (sw * _ar1(rng, obs.t_s, noise.ins_position_m, noise.ins_position_tau_s,
                                        k)).reshape(2 * n, k)
     if "A2" in rows:
         sw = np.sqrt(problem.w2)[:, None, None]
-        wg[rows["A2"], 0] = (sw * du[obs.sel]).reshape(2 * n, k)
-        wg[rows["A2"], 2] = (sw * _ar1(rng, obs.t_s, noise.ins_velocity_m_s, noise.ins_velocity_tau_s,
+        wg[rows["A2"]] = (sw * du[obs.sel]).reshape(2 * n, k)
+        wg[rows["A2"]] += (sw * _ar1(rng, obs.t_s, noise.ins_velocity_m_s, noise.ins_velocity_tau_s,
                                        k)).reshape(2 * n, k)
     if "A3" in rows:
         # Eq. 10: the integrand holds R_bI (−R_Iv u): its error is R(−ψ)(−δu), integrated per interval
@@ -395,67 +389,31 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
         dr_b = np.stack([cs_s * dr[obs.sel, 0] + sn_s * dr[obs.sel, 1],
                          -sn_s * dr[obs.sel, 0] + cs_s * dr[obs.sel, 1]], axis=1)
         d3 = d3 + dr_b[1:] - dr_b[:-1]
-        wg[rows["A3"], 0] = (np.sqrt(problem.w3)[:, None, None] * d3).reshape(2 * (n - 1), k)
+        wg[rows["A3"]] = (np.sqrt(problem.w3)[:, None, None] * d3).reshape(2 * (n - 1), k)
     if "A4" in rows:
-        wg[rows["A4"], 3] = rng.standard_normal((rows["A4"].stop - rows["A4"].start, k))
+        wg[rows["A4"]] = rng.standard_normal((rows["A4"].stop - rows["A4"].start, k))
     if noise.ins_schuler_velocity_m_s > 0 or noise.ins_gm_velocity_m_s > 0:
         e_pos, e_vel = _smoothed_ins_error(rng, obs.t_s, noise, k)
         if "A1" in rows:
-            wg[rows["A1"], 4] = (np.sqrt(problem.w1)[:, None, None] * e_pos).reshape(2 * n, k)
+            wg[rows["A1"]] += (np.sqrt(problem.w1)[:, None, None] * e_pos).reshape(2 * n, k)
         if "A2" in rows:
-            wg[rows["A2"], 4] = (np.sqrt(problem.w2)[:, None, None] * e_vel).reshape(2 * n, k)
-    wg = wg.reshape(sol.residual.size, len(sources) * k)
-    inner_dth = sol.solve_normal(sol.apply_matrix_t(wg))
+            wg[rows["A2"]] += (np.sqrt(problem.w2)[:, None, None] * e_vel).reshape(2 * n, k)
+    dth = sol.solve_normal(sol.apply_matrix_t(wg))
     jtj_inv = np.linalg.inv(jac.T @ jac)
     dc = jtj_inv @ (jac.T @ wg)
-    dth = inner_dth + dtheta @ dc
-    weights = np.ones(len(sources))
-    if match_ins:
-        weights[1:3] = _ins_variance_scales(sol, jac, wg, inner_dth, dc, len(sources), k)
+    dth = dth + dtheta @ dc
     nb = 2 * n
-    cols = np.repeat(np.sqrt(weights / k), k)                 # √(scale / k) for each draw
-    db = (dth[:nb] * cols).reshape(n, 2, -1)
+    db = dth[:nb].reshape(n, 2, k)
     g = rigid_gauge_basis(sol.sounding_b_m)
-    shape = db.reshape(nb, -1) - g @ np.linalg.solve(g.T @ g, g.T @ db.reshape(nb, -1))
-    shape = shape.reshape(n, 2, -1)
-    blocks = np.einsum("nak,nbk->nab", db, db)
-    shape_blocks_ = np.einsum("nak,nbk->nab", shape, shape)
-    dp = dth[nb:] * cols
-    cov_p = dp @ dp.T
+    shape = db.reshape(nb, k) - g @ np.linalg.solve(g.T @ g, g.T @ db.reshape(nb, k))
+    shape = shape.reshape(n, 2, k)
+    blocks = np.einsum("nak,nbk->nab", db, db) / k
+    shape_blocks_ = np.einsum("nak,nbk->nab", shape, shape) / k
+    cov_p = dth[nb:] @ dth[nb:].T / k
     cov_c = np.zeros((search.basis.n_basis, search.basis.n_basis))
-    dcw = dc * cols
-    cov_c[1:, 1:] = dcw @ dcw.T
+    cov_c[1:, 1:] = dc @ dc.T / k
     rows_total = sol.residual.size
     dof = rows_total - (nb + 2 * sol.control_points_m.shape[0] + jac.shape[1])
     a_post = float(sol.residual @ sol.residual / dof) if dof > 0 else float("nan")
     return Covariance(sounding_b_m2=blocks, sounding_shape_b_m2=shape_blocks_, position_control_m2=cov_p,
-                      heading_control_rad2=cov_c, variance_factor=1.0, variance_factor_a_posteriori=a_post,
-                      ins_variance_scale=(float(weights[1]), float(weights[2])))
-
-
-def _ins_variance_scales(sol, jac: np.ndarray, wg: np.ndarray, inner_dth: np.ndarray, dc: np.ndarray,
-                         n_sources: int, k: int, chunk: int = 64) -> np.ndarray:
-    """(s1, s2): the INS position (A1) and velocity (A2) variance scales that make the residual
-    sums of squares of A1 and A2 predicted after the fit equal the actual ones (see
-    :func:`sampled_covariance`). The sources are in the order (dvl, ins_position, ins_velocity,
-    pairs, ins_stated), ``k`` draws each, columns of ``wg`` (whitened δy), ``inner_dth``
-    (N⁻¹AᵀW δy) and ``dc``."""
-    rows = sol.rows
-    groups = [g for g in ("A1", "A2") if g in rows]
-    expected = np.zeros((len(groups), n_sources))            # E‖δr_g‖² per source at unit scale
-    for lo in range(0, wg.shape[1], chunk):                   # columns in chunks: rows × chunk
-        hi = min(lo + chunk, wg.shape[1])
-        dr = sol.apply_matrix(inner_dth[:, lo:hi]) + jac @ dc[:, lo:hi] - wg[:, lo:hi]
-        for gi, g in enumerate(groups):
-            ss = np.einsum("ij,ij->j", dr[rows[g]], dr[rows[g]])
-            np.add.at(expected[gi], np.arange(lo, hi) // k, ss / k)
-    actual = np.array([sol.costs[g] for g in groups])
-    fixed = expected[:, 0] + expected[:, 3] + expected[:, 4]  # DVL, pairs, stated INS: as stated
-    if len(groups) == 2:
-        try:
-            scales = np.linalg.solve(expected[:, 1:3], actual - fixed)
-        except np.linalg.LinAlgError:
-            scales = np.ones(2)
-    else:
-        scales = np.array([(actual[0] - fixed[0]) / max(expected[0, 1], 1e-300), 1.0])
-    return np.clip(np.nan_to_num(scales, nan=1.0), 1e-2, 1e4)
+                      heading_control_rad2=cov_c, variance_factor=1.0, variance_factor_a_posteriori=a_post)
