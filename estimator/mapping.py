@@ -33,10 +33,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Slerp
 
 from estimator.errors import EstimatorError
 from estimator.multibeam_screen import SpikeScreen, resolve_screen, screen_spikes
+from estimator.observations import attitude_interpolator
 from estimator.survey import Survey
 
 #: cell flags of :attr:`MultibeamMap.flags`
@@ -170,7 +170,7 @@ def nav_at(survey: Survey, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     nav = survey.nav
     t = np.clip(np.asarray(t_s, dtype=np.float64), nav.t_s[0], nav.t_s[-1])
     pos = np.stack([np.interp(t, nav.t_s, nav.pos_ned_m[:, a]) for a in range(3)], axis=1)
-    rot = Slerp(nav.t_s, nav.rotation_iv())(t).as_matrix()
+    rot = attitude_interpolator(nav)(t).as_matrix()      # Slerp, as build_observations
     return pos, rot
 
 
