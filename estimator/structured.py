@@ -325,8 +325,9 @@ class Heading:
     """N = AᵀWA under one heading, factored: banded Cholesky of M (RCM order), Woodbury for A5,
     dense Cholesky of the Schur complement of P (Eq. 17). Also holds Aᵀ W y and R(ψ_i), ψ̇_i.
 
-    Tall arrays in the RCM order (``w`` = L⁻¹C, ``qw``, ``v``) are kept in Fortran order: that is
-    what LAPACK's banded substitutions read and write, and BLAS multiplies them without copies.
+    The tall array ``fw`` = L⁻¹[U, C] (RCM order; ``v`` and ``w`` are its column blocks) is kept
+    in Fortran order: that is what LAPACK's banded substitutions read and write, and BLAS
+    multiplies it without copies.
     """
 
     def __init__(self, st: Structure, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
