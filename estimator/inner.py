@@ -405,6 +405,11 @@ def condition_estimate(sol: InnerSolution, max_iterations: int = 5) -> float:
     return norm_n * est
 
 
+def _rjt_t(cs: np.ndarray, sn: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """(R(ψ_i) J)ᵀ r_i for r of shape (n, 2); R J = [[−s, −c], [c, −s]]."""
+    return np.column_stack([cs * r[:, 1] - sn * r[:, 0], -cs * r[:, 0] - sn * r[:, 1]])
+
+
 def _heading_derivatives(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndarray,
                          rate_rad_s: np.ndarray, basis_psi: np.ndarray, dbasis_psi: np.ndarray,
                          ddisp: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -422,16 +427,13 @@ def _heading_derivatives(problem: InnerProblem, sol: InnerSolution, psi_rad: np.
     dbp = dbasis_psi[:, None, :]
     db = dat_r[: 2 * n].reshape(n, 2, nc_psi)
 
-    def rjt(r):   # (R J)ᵀ r, R J = [[−s, −c], [c, −s]]
-        return np.stack([cs * r[:, 1] - sn * r[:, 0], -cs * r[:, 0] - sn * r[:, 1]], axis=1)
-
     if "A1" in rows:
         sw = np.sqrt(np.broadcast_to(problem.w1, (n,)))[:, None]
         # ∂/∂c_j [R(ψ_i) b_i] = B_ψj(t_i) J R b_i  (Eq. 12)
         g[rows["A1"]] = ((sw * jrb)[:, :, None] * bp).reshape(2 * n, nc_psi)
         r1 = sol.residual[rows["A1"]].reshape(n, 2)
         # (∂Ã)ᵀ r at b_i: (sw B_ψj R J)ᵀ r_i = sw B_ψj (R J)ᵀ r_i
-        db += (sw * rjt(r1))[:, :, None] * bp
+        db += (sw * _rjt_t(cs, sn, r1))[:, :, None] * bp
     if "A2" in rows:
         sw = np.sqrt(np.broadcast_to(problem.w2, (n,)))[:, None]
         # ∂/∂c_j [ψ̇ R J b] = Ḃ_ψj R J b − ψ̇ B_ψj R b  (Eq. 13)
@@ -439,7 +441,7 @@ def _heading_derivatives(problem: InnerProblem, sol: InnerSolution, psi_rad: np.
                          - (sw * rate_rad_s[:, None] * rb)[:, :, None] * bp).reshape(2 * n, nc_psi)
         r2 = sol.residual[rows["A2"]].reshape(n, 2)
         rt_r = np.stack([cs * r2[:, 0] + sn * r2[:, 1], cs * r2[:, 1] - sn * r2[:, 0]], axis=1)
-        db += (sw * rjt(r2))[:, :, None] * dbp - (sw * rate_rad_s[:, None] * rt_r)[:, :, None] * bp
+        db += (sw * _rjt_t(cs, sn, r2))[:, :, None] * dbp - (sw * rate_rad_s[:, None] * rt_r)[:, :, None] * bp
     if "A3" in rows and ddisp is not None:
         sw = np.sqrt(np.broadcast_to(problem.w3, (n - 1,)))[:, None, None]
         g[rows["A3"]] = -(sw * ddisp).reshape(2 * (n - 1), nc_psi)    # Eq. 14: −∂d̂/∂c
@@ -464,9 +466,9 @@ def heading_jacobian(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndar
     return g - sol.apply_matrix(z)
 
 
-def _gram(weight: np.ndarray, a: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
-    """Σ_i weight_i a_i b_iᵀ for a, b of shape (n, k): (k, k)."""
-    return a.T @ (weight[:, None] * (a if b is None else b))
+def _gram(weight: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Σ_i weight_i a_i a_iᵀ for a of shape (n, k): (k, k)."""
+    return a.T @ (weight[:, None] * a)
 
 
 def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndarray,
@@ -496,9 +498,6 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     bb = b0 * b0 + b1 * b1                                              # |b|² = |J R b|²
     beta, dbeta = basis_psi, dbasis_psi
 
-    def rjt(r):   # (R J)ᵀ r, R J = [[−s, −c], [c, −s]]
-        return np.column_stack([cs * r[:, 1] - sn * r[:, 0], -cs * r[:, 0] - sn * r[:, 1]])
-
     def outer2(u, a, v=None, c=None):   # (n, 2, k): u_i ⊗ a_i (+ v_i ⊗ c_i)
         out = u[:, :, None] * a[:, None, :]
         if v is not None:
@@ -516,7 +515,7 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
         s1 = np.sqrt(w1)
         r1 = sol.residual[rows["A1"]].reshape(n, 2)
         hu += w1[:, None] * jb
-        du += s1[:, None] * rjt(r1)
+        du += s1[:, None] * _rjt_t(cs, sn, r1)
         p1 += w1[:, None] * jrb
         gtg += _gram(w1 * bb, beta)
         gtr += beta.T @ (s1 * np.einsum("ie,ie->i", r1, jrb))
@@ -529,7 +528,7 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
         hv += (w2 * q)[:, None] * b
         rt_r2 = np.column_stack([cs * r2[:, 0] + sn * r2[:, 1], cs * r2[:, 1] - sn * r2[:, 0]])  # Rᵀ r
         du -= (s2 * q)[:, None] * rt_r2
-        dv += s2[:, None] * rjt(r2)
+        dv += s2[:, None] * _rjt_t(cs, sn, r2)
         p2 += w2[:, None] * jrb
         p3 -= (w2 * q)[:, None] * rb
         gtg += _gram(w2 * bb, dbeta) + _gram(w2 * q * q * bb, beta)
