@@ -24,8 +24,8 @@ the wall time of the README's quick sweep (``python -m experiments.sweep`` in a 
 temporary folder), the issue's targets against what was measured, and the load average before and
 after (the machine may be shared). With GTSAM installed (optional extra ``bench``) it also runs
 :func:`benchmarks.gtsam_joint.compare` at ``--gtsam-sizes``: GTSAM's Levenberg–Marquardt on the same
-cost as one joint factor graph against our variable projection, from the same start (minutes at
-n = 11 400).
+cost as one joint factor graph (its blocked form, :func:`benchmarks.gtsam_joint.build_block_graph`)
+against our variable projection, from the same start (about half a minute at n = 11 400).
 """
 
 from __future__ import annotations
@@ -77,7 +77,9 @@ class oracle_path:
         from estimator import inner, outer
 
         self._saved = (inner.solve, outer.segment_integrator)
-        inner.solve = inner.solve_generic
+        # the generic solve has no refinement step to leave out
+        inner.solve = lambda problem, psi, rate, disp, refine=True: inner.solve_generic(
+            problem, psi, rate, disp)
         outer.segment_integrator = lambda obs: None
         return self
 
@@ -248,14 +250,9 @@ def gtsam_rows(sizes: list[int]) -> list[dict] | None:
 
 
 def gtsam_table(rows: list[dict]) -> str:
-    lines = ["| n | ours: varpro (s) | GTSAM LM (s) | GTSAM graph build (s) | GTSAM iterations "
-             "| GTSAM / ours | our cost J | J at GTSAM's solution | relative difference |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        lines.append(f"| {r['n']} | {r['ours_s']:.3f} | {r['gtsam_s']:.2f} | {r['gtsam_build_s']:.2f} "
-                     f"| {r['gtsam_iterations']} | {r['gtsam_s'] / r['ours_s']:.0f}× | {r['ours_cost']:.12g} "
-                     f"| {r['gtsam_cost']:.12g} | {r['relative_cost_difference']:.1e} |")
-    return "\n".join(lines)
+    from benchmarks.gtsam_joint import TABLE_HEADER, table_row
+
+    return "\n".join([TABLE_HEADER, *map(table_row, rows)])
 
 
 def targets(rows: list[dict], sweep_s: float | None, gtsam: list[dict] | None = None) -> str:
@@ -301,14 +298,15 @@ def targets(rows: list[dict], sweep_s: float | None, gtsam: list[dict] | None = 
     if gtsam:
         g = max(gtsam, key=lambda r: r["n"])
         ratio = g["gtsam_s"] / g["ours_s"]
-        add(f"GTSAM joint / ours, same cost (≤ 1e-6 rel.), n = {g['n']}", "≥ 50×",
-            f"{ratio:.0f}×, Δcost {g['relative_cost_difference']:.1e}",
-            ratio >= 50 and g["relative_cost_difference"] <= 1e-6)
+        add(f"GTSAM joint / ours, same cost (≤ 1e-6 rel.) and map (≤ 1e-4 m), n = {g['n']}", "≥ 50×",
+            f"{ratio:.0f}×, Δcost {g['relative_cost_difference']:.1e}, Δmap {g['map_difference_m']:.1e} m",
+            ratio >= 50 and g["relative_cost_difference"] <= 1e-6 and g["map_difference_m"] <= 1e-4)
     return "\n".join(out)
 
 
 def outer_comparison() -> str:
-    """Variable projection vs the paper's gradient descent on the same survey and pairs."""
+    """Variable projection vs the paper's gradient descent on the same survey and pairs (median
+    wall times of 3 fits each)."""
     sys.path.insert(0, str(ROOT / "tests"))
     from synthetic import make_survey
 
@@ -319,10 +317,11 @@ def outer_comparison() -> str:
     config = method_preset("paper").replace(pair_source="track")
     pairs = fit(syn.survey, config).pairs
     out = {}
-    for outer in ("varpro", "gradient"):
-        start = time.perf_counter()
-        est = fit(syn.survey, config.replace(outer=outer), pairs=pairs)
-        out[outer] = (time.perf_counter() - start, est)
+    for outer in ("varpro", "gradient"):      # medians of 3, as the other fit times
+        fits = []
+        seconds = _median_time(lambda outer=outer, fits=fits: fits.append(
+            fit(syn.survey, config.replace(outer=outer), pairs=pairs)), 3)
+        out[outer] = (seconds, fits[-1])
     (t_vp, vp), (t_gd, gd) = out["varpro"], out["gradient"]
     rel = abs(gd.total_cost - vp.total_cost) / vp.total_cost
     ratio = t_gd / t_vp
@@ -332,7 +331,7 @@ def outer_comparison() -> str:
         f"| {vp.total_cost:.8g} |",
         f"| gradient | {t_gd:.3f} | {gd.diagnostics['outer_iterations']} | {gd.diagnostics['inner_solves']} "
         f"| {gd.total_cost:.8g} |", "",
-        f"n = {vp.n}; relative cost difference {rel:.1e}; gradient / varpro time {ratio:.0f}x "
+        f"n = {vp.n}; relative cost difference {rel:.1e}; gradient / varpro time {ratio:.1f}x "
         f"({'meets' if ratio >= 10 and rel <= 1e-6 else 'MISSES'} the target: >= 10x, "
         "same cost within 1e-6)"])
 
@@ -361,7 +360,6 @@ def main(argv: list[str] | None = None) -> int:
         from benchmarks.gtsam_joint import compare
 
         r = compare(args.worker_gtsam, 1e-12)
-        r["relative_cost_difference"] = abs(r["gtsam_cost"] - r["ours_cost"]) / r["ours_cost"]
         print(json.dumps({k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in r.items()}))
         return 0
     load0 = os.getloadavg()

@@ -142,7 +142,7 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading) -> Estimate:
     result = dataclasses.replace(result, inner_solves=solves)
     if not result.converged:
         warnings.append(f"outer loop ({config.outer}) did not converge: {result.message}")
-    sol, _ = search.evaluate(result.c_free)
+    sol, _ = search.evaluate(result.c_free, refine=True)
     heading_c = search.full(result.c_free)
     cov = None
     if config.covariance:

@@ -90,6 +90,7 @@ class InnerSolution:
     costs: dict[str, float]
     rows: dict[str, slice]
     system: object
+    refined: bool = True           # False: the structured solve without its refinement step
 
     @property
     def total_cost(self) -> float:
@@ -323,11 +324,14 @@ def structure(problem: InnerProblem) -> structured.Structure | None:
 
 
 def solve(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
-          disp_b_m: np.ndarray) -> InnerSolution:
+          disp_b_m: np.ndarray, refine: bool = True) -> InnerSolution:
     """θ* minimising Eq. 1 under the heading ψ(t_i), ψ̇(t_i) and the displacements d̂ (Eq. 17).
 
     Uses the structured banded solve (:mod:`estimator.structured`); falls back to
     :func:`solve_generic` when the problem's pattern is not banded or M is not numerically SPD.
+    ``refine``: one step of iterative refinement (:func:`refined`). The outer search leaves it out
+    (it moves θ by < 2e-8 m and the cost by < 1e-14 relative on the paper-sized loops, far below the
+    outer tolerance) and refines the solution it returns.
     """
     st = structure(problem)
     if st is None:
@@ -337,18 +341,39 @@ def solve(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
     except structured.NotBanded:
         return solve_generic(problem, psi_rad, rate_rad_s, disp_b_m)
     x = heading.solve(heading.rhs)
+    if refine:
+        x = _refinement_step(st, heading, x)
+    return _structured_solution(st, heading, x, refine)
+
+
+def refined(sol: InnerSolution) -> InnerSolution:
+    """``sol`` after one step of iterative refinement on the normal equations (the same θ* to
+    rounding; no new factorisation). Already refined, or on the generic path: ``sol`` itself."""
+    if sol.refined or not isinstance(sol.system, _StructuredSystem):
+        return sol
+    heading = sol.system.heading
+    return _structured_solution(heading.st, heading,
+                                _refinement_step(heading.st, heading, sol.internal_theta), True)
+
+
+def _refinement_step(st: structured.Structure, heading: structured.Heading, x: np.ndarray) -> np.ndarray:
     # one step of iterative refinement on the normal equations, N x = Aᵀ W y, with N x = Aᵀ(A x)
     # applied matrix-free: it removes the rounding of the factorisation along the weakly observed
     # frame-origin direction (METHOD.md, "Gauges"), at the cost of one more back-substitution
-    x = x + heading.solve(heading.rhs - st.apply_t(heading, st.apply(heading, x)))
+    return x + heading.solve(heading.rhs - st.apply_t(heading, st.apply(heading, x)))
+
+
+def _structured_solution(st: structured.Structure, heading: structured.Heading, x: np.ndarray,
+                         refine: bool) -> InnerSolution:
     if not np.all(np.isfinite(x)):
         raise EstimatorError("inner least squares gave a non-finite solution; the problem is singular")
     res = st.apply(heading, x) - heading.stacked_y()
     rows = heading.row_slices
     costs = {name: float(np.einsum("i,i->", res[s], res[s])) for name, s in rows.items()}
-    n = problem.n
+    n = st.n
     return InnerSolution(control_points_m=x[2 * n:].reshape(-1, 2), sounding_b_m=x[:2 * n].reshape(n, 2),
-                         residual=res, costs=costs, rows=rows, system=_StructuredSystem(heading))
+                         residual=res, costs=costs, rows=rows, system=_StructuredSystem(heading),
+                         refined=refine)
 
 
 def solve_generic(problem: InnerProblem, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
@@ -509,7 +534,7 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     zeros = np.zeros((n, 2))
     hu, hv, du, dv, p1, p2, p3 = (zeros.copy() for _ in range(7))
     gtg = np.zeros((beta.shape[1], beta.shape[1]))
-    gtr = np.zeros(beta.shape[1])
+    gtr = _gtr(problem, sol, rb, jrb, rate_rad_s, beta, dbeta, ddisp)
     if "A1" in rows:                                                    # Eq. 12
         w1 = np.broadcast_to(np.asarray(problem.w1, dtype=np.float64), (n,))
         s1 = np.sqrt(w1)
@@ -518,7 +543,6 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
         du += s1[:, None] * _rjt_t(cs, sn, r1)
         p1 += w1[:, None] * jrb
         gtg += _gram(w1 * bb, beta)
-        gtr += beta.T @ (s1 * np.einsum("ie,ie->i", r1, jrb))
     if "A2" in rows:                                                    # Eq. 13
         w2 = np.broadcast_to(np.asarray(problem.w2, dtype=np.float64), (n,))
         s2 = np.sqrt(w2)
@@ -532,8 +556,6 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
         p2 += w2[:, None] * jrb
         p3 -= (w2 * q)[:, None] * rb
         gtg += _gram(w2 * bb, dbeta) + _gram(w2 * q * q * bb, beta)
-        gtr += (dbeta.T @ (s2 * np.einsum("ie,ie->i", r2, jrb))
-                - beta.T @ (s2 * q * np.einsum("ie,ie->i", r2, rb)))
     xp = (problem.basis.T @ outer2(p1, beta).reshape(n, -1)                # (N_x, 2k): sparse Bᵀ, Ḃᵀ
           + problem.dbasis.T @ outer2(p2, dbeta, p3, beta).reshape(n, -1)).reshape(-1, 2, beta.shape[1])
     rhs_b = outer2(hu + du, beta, hv + dv, dbeta)                       # b-rows of H + D
@@ -545,7 +567,6 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
         rhs_b[:-1] += w3d
         flat3 = ddisp.reshape(-1, ddisp.shape[2])
         gtg += w3d.reshape(flat3.shape).T @ flat3
-        gtr -= (np.sqrt(w3)[:, None] * sol.residual[rows["A3"]].reshape(n - 1, 2)).ravel() @ flat3
     z = sol.solve_normal(np.concatenate([rhs_b.reshape(2 * n, -1), xp.reshape(-1, xp.shape[2])]))
     zb = z[: 2 * n].reshape(n, 2, -1)
     # Hᵀz and Dᵀz from the per-sounding vectors: Σ_i β_i (hu_i · z_i) + β̇_i (hv_i · z_i), ...
@@ -556,3 +577,36 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     dz = beta.T @ np.einsum("ie,iej->ij", du, zb) + dbeta.T @ np.einsum("ie,iej->ij", dv, zb)
     jtj = gtg - hz + dz.T          # GᵀG − HᵀZ + ZᵀD
     return 0.5 * (jtj + jtj.T), gtr
+
+
+def _gtr(problem: InnerProblem, sol: InnerSolution, rb: np.ndarray, jrb: np.ndarray,
+         rate_rad_s: np.ndarray, beta: np.ndarray, dbeta: np.ndarray, ddisp: np.ndarray | None
+         ) -> np.ndarray:
+    """Gᵀr = Jᵀr (N_ψ,) from the per-sounding R b_i, J R b_i (n, 2; m) and the residual (Eqs. 12–14)."""
+    n, rows = problem.n, sol.rows
+    gtr = np.zeros(beta.shape[1])
+    if "A1" in rows:                                                    # Eq. 12
+        s1 = np.sqrt(np.broadcast_to(np.asarray(problem.w1, dtype=np.float64), (n,)))
+        r1 = sol.residual[rows["A1"]].reshape(n, 2)
+        gtr += beta.T @ (s1 * np.einsum("ie,ie->i", r1, jrb))
+    if "A2" in rows:                                                    # Eq. 13
+        s2 = np.sqrt(np.broadcast_to(np.asarray(problem.w2, dtype=np.float64), (n,)))
+        r2 = sol.residual[rows["A2"]].reshape(n, 2)
+        gtr += (dbeta.T @ (s2 * np.einsum("ie,ie->i", r2, jrb))
+                - beta.T @ (s2 * rate_rad_s * np.einsum("ie,ie->i", r2, rb)))
+    if "A3" in rows and ddisp is not None:                              # Eq. 14
+        s3 = np.sqrt(np.broadcast_to(np.asarray(problem.w3, dtype=np.float64), (n - 1,)))
+        gtr -= (s3[:, None] * sol.residual[rows["A3"]].reshape(n - 1, 2)).ravel() \
+            @ ddisp.reshape(-1, ddisp.shape[2])
+    return gtr
+
+
+def heading_gradient(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndarray,
+                     rate_rad_s: np.ndarray, basis_psi: np.ndarray, dbasis_psi: np.ndarray,
+                     ddisp: np.ndarray | None) -> np.ndarray:
+    """Jᵀr (N_ψ,) of :func:`heading_normal_equations` alone (½ ∂‖r‖²/∂c), without its N⁻¹ solve."""
+    cs, sn = np.cos(psi_rad), np.sin(psi_rad)
+    b0, b1 = sol.sounding_b_m[:, 0], sol.sounding_b_m[:, 1]
+    rb = np.column_stack([cs * b0 - sn * b1, sn * b0 + cs * b1])        # R b
+    jrb = np.column_stack([-rb[:, 1], rb[:, 0]])                        # J R b
+    return _gtr(problem, sol, rb, jrb, rate_rad_s, basis_psi, dbasis_psi, ddisp)

@@ -65,9 +65,14 @@ class HeadingSearch:
     def full(self, c_free: np.ndarray) -> np.ndarray:
         return np.concatenate([[0.0], np.asarray(c_free, dtype=np.float64)])
 
-    def evaluate(self, c_free: np.ndarray) -> tuple[inner.InnerSolution, tuple]:
+    def evaluate(self, c_free: np.ndarray, refine: bool = False) -> tuple[inner.InnerSolution, tuple]:
+        """The inner solution θ*(c) (Eq. 17) and (ψ, ψ̇ at the soundings, ∂d̂/∂c), cached for the last
+        c. ``refine``: with the inner solve's refinement step (:func:`inner.refined`), for the
+        solution the fit returns; the search itself does without it."""
         key = np.asarray(c_free, dtype=np.float64).tobytes()
         if self._cache.get("key") == key:
+            if refine and not self._cache["sol"].refined:
+                self._cache["sol"] = inner.refined(self._cache["sol"])
             return self._cache["sol"], self._cache["state"]
         c = self.full(c_free)
         psi_ping = self.basis_ping @ c                 # Eq. 3
@@ -77,7 +82,7 @@ class HeadingSearch:
                                     self._free_ping if want_jac else None, self._dfree_ping,
                                     integrator=self.integrator)
         sel = self.obs.sel
-        sol = inner.solve(self.problem, psi_ping[sel], rate_ping[sel], disp)     # Eq. 17
+        sol = inner.solve(self.problem, psi_ping[sel], rate_ping[sel], disp, refine=refine)   # Eq. 17
         self.inner_solves += 1
         state = (psi_ping[sel], rate_ping[sel], ddisp)
         self._cache = {"key": key, "sol": sol, "state": state}
@@ -113,6 +118,11 @@ class HeadingSearch:
         return inner.heading_normal_equations(self.problem, sol, psi, rate, self._free_sel, self._dfree_sel,
                                               ddisp)
 
+    def half_gradient(self, c_free: np.ndarray) -> np.ndarray:
+        """Jᵀr over the free control points (½ the cost's gradient), without an N⁻¹ solve."""
+        sol, (psi, rate, ddisp) = self.evaluate(c_free)
+        return inner.heading_gradient(self.problem, sol, psi, rate, self._free_sel, self._dfree_sel, ddisp)
+
     def cost(self, c_free: np.ndarray) -> float:
         r = self.residual(c_free)
         return float(r @ r)                                                       # Eq. 1
@@ -131,6 +141,11 @@ class OuterResult:
     seconds: float
 
 
+# the last Gauss–Newton step's predicted relative decrease below which the next stopping test may
+# reuse its JᵀJ (see :func:`varpro`)
+NEAR_MINIMUM = 1e-4
+
+
 def varpro(search: HeadingSearch, c0_free: np.ndarray, tol: float, max_iterations: int) -> OuterResult:
     """Variable projection: Levenberg–Marquardt on the projected residual r(c) (Eq. 18).
 
@@ -142,7 +157,9 @@ def varpro(search: HeadingSearch, c0_free: np.ndarray, tol: float, max_iteration
     by ≤ ``tol`` relative (or is ≤ ``tol`` relative to c), *before* evaluating that trial point:
     MINPACK's ``lmder`` (through ``least_squares(method="lm")``, which this replaced) evaluates one
     more inner solve and one more Jacobian after the last useful step, two of the nine
-    factorisations of a fit on the paper's surveys.
+    factorisations of a fit on the paper's surveys. Once the last step was predicted to gain
+    ≤ ``NEAR_MINIMUM`` relative, the test first reuses the last JᵀJ with the new Jᵀr (which needs no
+    N⁻¹ solve), which usually spares the last normal equations of a search.
     """
     start = time.perf_counter()
     c = np.asarray(c0_free, dtype=np.float64).copy()
@@ -158,7 +175,17 @@ def varpro(search: HeadingSearch, c0_free: np.ndarray, tol: float, max_iteration
             return None, 0.0
         return step, float(-(2.0 * jtr @ step + step @ jtj @ step))   # ‖r‖² − ‖r + J δ‖²
 
+    jtj, predicted = None, np.inf
     for iterations in range(1, max_iterations + 1):  # noqa: B007 - reported
+        if jtj is not None and lam == 0.0 and predicted <= NEAR_MINIMUM * f:
+            # Near the minimum JᵀJ moves by O(|δ|) between points: the test with the last JᵀJ and
+            # this point's Jᵀr (no N⁻¹ solve) at half the tolerance stops where the exact test
+            # below would (it runs whenever this one does not). Were it ever wrong, the cost would
+            # be within about tol of the minimum's, relative, all the same.
+            _, estimate = damped_step(jtj, search.half_gradient(c), 0.0)
+            if estimate <= 0.5 * tol * f:
+                converged, message = True, "predicted relative cost reduction below tolerance"
+                break
         jtj, jtr = search.normal_equations(c)
         step, predicted = damped_step(jtj, jtr, 0.0)                  # the Gauss–Newton step
         if step is not None and (predicted <= tol * f

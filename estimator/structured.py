@@ -197,13 +197,15 @@ class Structure:
                 rows.append(a)
                 cols.append(b)
         r, c = np.concatenate(rows), np.concatenate(cols)
-        graph = sp.csr_matrix((np.ones(r.size), (r, c)), shape=(n, n))
-        graph = graph + graph.T
-        order = reverse_cuthill_mckee(graph, symmetric_mode=True).astype(np.int64)
-        inv = np.empty(n, dtype=np.int64)
-        inv[order] = np.arange(n)
-        band = int(np.abs(inv[r] - inv[c]).max()) if r.size else 0
         natural = int(np.abs(r - c).max()) if r.size else 0
+        band = natural
+        if self.has_a4:   # without pairs M is a chain (or diagonal): the natural order is optimal
+            graph = sp.csr_matrix((np.ones(r.size), (r, c)), shape=(n, n))
+            graph = graph + graph.T
+            order = reverse_cuthill_mckee(graph, symmetric_mode=True).astype(np.int64)
+            inv = np.empty(n, dtype=np.int64)
+            inv[order] = np.arange(n)
+            band = int(np.abs(inv[r] - inv[c]).max()) if r.size else 0
         if natural <= band:                                       # e.g. the pure chain
             order, inv, band = np.arange(n), np.arange(n), natural
         perm = (2 * order[:, None] + np.arange(2)).ravel()        # interleaved north/east kept
@@ -506,9 +508,9 @@ class Heading:
             st.m_const_diag = st.m_const.diagonal()
         base = st.m_const_diag
         col_b = st.abs_colsum_b + np.abs(base + self.m_diag_extra[st.iperm]) - np.abs(base)
-        ac = np.abs(self.c)
-        col_b += ac.sum(axis=1)
-        col_p = ac.sum(axis=0) + np.abs(st.d).sum(axis=0)
+        ac = np.abs(self._coupling_t()[self.a5:])               # |C|ᵀ, RCM order: (2 N_x, 2n)
+        col_b[st.perm] += ac.sum(axis=0)
+        col_p = ac.sum(axis=1) + np.abs(st.d).sum(axis=0)
         col = np.concatenate([col_b, col_p])
         if st.has_a5:
             col[: 2 * st.n] += st.sw5**2 * st.n

@@ -346,7 +346,7 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
     what it cannot follow reaches the map through the heading, leaving little residual.
     """
     obs, problem = search.obs, search.problem
-    sol, _ = search.evaluate(c_free)
+    sol, _ = search.evaluate(c_free, refine=True)
     jac, dtheta = search.jacobian_and_dtheta(c_free)
     rng = np.random.default_rng(seed)
     n, k = obs.n, samples

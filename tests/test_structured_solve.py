@@ -112,6 +112,9 @@ def test_normal_equations_equal_those_of_the_explicit_jacobian(objectives, solve
     np.testing.assert_allclose(jtj, jac.T @ jac, rtol=1e-8, atol=1e-10 * np.abs(jac.T @ jac).max())
     np.testing.assert_allclose(jtr, jac.T @ sol.residual, rtol=1e-7,
                                atol=1e-9 * np.abs(jac).max() * np.abs(sol.residual).max())
+    # Jᵀr alone (the stopping test's gradient) is the normal equations' Jᵀr
+    np.testing.assert_allclose(inner.heading_gradient(problem, sol, psi, rate, bp[sel], dbp[sel], ddisp),
+                               jtr, rtol=1e-12, atol=1e-12 * np.abs(jtr).max())
 
 
 @given(u=st.integers(0, 12), m=st.integers(1, 40), seed=st.integers(0, 2**31 - 1))
@@ -149,6 +152,35 @@ def test_varpro_reaches_the_minimum_scipy_least_squares_finds():
     assert abs(ours_cost - 2 * ref.cost) <= 1e-9 * ours_cost
     np.testing.assert_allclose(ours.c_free, ref.x, rtol=1e-5, atol=1e-7 * np.abs(ref.x).max())
     assert ours_search.inner_solves < ref_search.inner_solves
+
+
+def test_varpro_shortcut_stopping_test_stops_where_the_exact_test_does(monkeypatch):
+    # the stopping test that reuses the last JᵀJ near the minimum against the exact test alone
+    # (NEAR_MINIMUM = 0), from three starts: the same point, the same cost, fewer normal equations
+    from estimator import outer
+
+    saved, near_minimum = 0, outer.NEAR_MINIMUM
+    for start in (0.0, 1.0, -2.0):
+        c0 = C0 * (1.0 + start) + 0.02 * start * np.cos(np.arange(C0.size))
+        runs = {}
+        for near in (near_minimum, 0.0):
+            monkeypatch.setattr(outer, "NEAR_MINIMUM", near)
+            search = SEARCH.with_problem(PROBLEM)
+            calls = []
+
+            def counted(c, search=search, calls=calls):
+                calls.append(1)
+                return type(search).normal_equations(search, c)
+            monkeypatch.setattr(search, "normal_equations", counted)
+            res = outer.varpro(search, c0, 1e-12, 200)
+            assert res.converged
+            runs[near] = (res, search.cost(res.c_free), len(calls))
+        (fast, fast_cost, fast_ne), (exact, exact_cost, exact_ne) = runs[near_minimum], runs[0.0]
+        np.testing.assert_array_equal(fast.c_free, exact.c_free)
+        assert fast_cost == exact_cost
+        assert fast_ne <= exact_ne
+        saved += exact_ne - fast_ne
+    assert saved >= 1
 
 
 def test_falls_back_to_the_generic_path_when_not_banded(monkeypatch):
@@ -192,3 +224,16 @@ def test_displacements_with_the_integrator_equal_the_cumulative_path(eq10, monke
     slow = displacements(OBS, bp @ c, dbp @ c, eq10, bp, dbp)
     np.testing.assert_allclose(fast[0], slow[0], atol=1e-10)
     np.testing.assert_allclose(fast[1], slow[1], atol=1e-10)
+
+
+def test_the_whole_fit_equals_the_fit_on_the_oracle_path():
+    # the fit as it ran before the structured solver (generic splu inner solve with no refinement
+    # step, cumulative-Simpson Eq. 10), as benchmarks.fit_scaling compares them: same map, same cost
+    from benchmarks.fit_scaling import oracle_path
+
+    est = fit(SYN.survey, CONFIG)
+    with oracle_path():
+        ref = fit(SYN.survey, CONFIG)
+    assert isinstance(inner.solve(PROBLEM, *_heading(C0)).system, inner._StructuredSystem)   # restored
+    np.testing.assert_allclose(est.sounding_b_m, ref.sounding_b_m, rtol=0, atol=1e-8)
+    assert abs(est.total_cost - ref.total_cost) <= 1e-9 * ref.total_cost
