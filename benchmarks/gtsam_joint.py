@@ -66,24 +66,18 @@ def our_cost(problem, search, c_free: np.ndarray, b: np.ndarray, p: np.ndarray) 
     return float(r @ r)
 
 
-def build_graph(problem, search, obs, c0: np.ndarray):
-    """The factor graph of Eq. 1 and its start values; returns (graph, values, unpack, build_s)."""
-    import gtsam
-
+def _graph_inputs(problem, search, obs):
+    """What both graph builders read: sizes, the heading basis at the soundings over the free control
+    points, the position basis (dense), the rows' √w, and ``heading(c)``: ψ_i, ψ̇_i at the soundings
+    and d̂, ∂d̂/∂c under c (Eqs. 3, 10), cached for the last c."""
     from estimator.observations import displacements
 
-    n, nc = problem.n, problem.n_ctrl
+    n = problem.n
     bp_all, dbp_all = search.basis_ping, search.dbasis_ping
     sel = obs.sel
-    bpsi, dbpsi = bp_all[sel], dbp_all[sel]                 # heading basis at the soundings
-    basis, dbasis = problem.basis.toarray(), problem.dbasis.toarray()
-    sw1 = np.sqrt(np.broadcast_to(problem.w1, (n,)))
-    sw2 = np.sqrt(np.broadcast_to(problem.w2, (n,)))
-    sw3 = np.sqrt(np.broadcast_to(problem.w3, (n - 1,)))
     cache: dict = {}
 
     def heading(c_free: np.ndarray):
-        """ψ_i, ψ̇_i at the soundings and d̂, ∂d̂/∂c under c (Eqs. 3, 10), cached per c."""
         key = c_free.tobytes()
         if cache.get("key") != key:
             c = np.concatenate([[0.0], c_free])
@@ -92,6 +86,23 @@ def build_graph(problem, search, obs, c0: np.ndarray):
                                   integrator=search.integrator)
             cache.update(key=key, psi=psi_p[sel], rate=rate_p[sel], d=d, dd=dd[:, :, 1:])
         return cache
+
+    def root_weight(w, size):
+        return np.sqrt(np.broadcast_to(np.asarray(w, dtype=float), (size,)))
+
+    return {"n": n, "nc": problem.n_ctrl, "bpsi": bp_all[sel][:, 1:], "dbpsi": dbp_all[sel][:, 1:],
+            "basis": problem.basis.toarray(), "dbasis": problem.dbasis.toarray(),
+            "sw1": root_weight(problem.w1, n), "sw2": root_weight(problem.w2, n),
+            "sw3": root_weight(problem.w3, n - 1), "heading": heading}
+
+
+def build_graph(problem, search, obs, c0: np.ndarray):
+    """The factor graph of Eq. 1 and its start values; returns (graph, values, unpack, build_s)."""
+    import gtsam
+
+    g = _graph_inputs(problem, search, obs)
+    n, nc, bpsi, dbpsi, heading = g["n"], g["nc"], g["bpsi"], g["dbpsi"], g["heading"]
+    basis, dbasis, sw1, sw2, sw3 = g["basis"], g["dbasis"], g["sw1"], g["sw2"], g["sw3"]
 
     jmat = np.array([[0.0, -1.0], [1.0, 0.0]])
     kc, kp = 0, 1
@@ -121,7 +132,7 @@ def build_graph(problem, search, obs, c0: np.ndarray):
             e1 = sw1[i] * (kron_b @ p + rb - problem.pos_ned_m[i])            # Eq. 12
             e2 = sw2[i] * (kron_db @ p + rt * jrb - problem.vel_ned_m_s[i])   # Eq. 13
             if jac is not None:
-                b1, db1 = bpsi[i, 1:], dbpsi[i, 1:]
+                b1, db1 = bpsi[i], dbpsi[i]
                 jac[0] = np.vstack([sw1[i] * np.outer(jrb, b1),
                                     sw2[i] * (np.outer(jrb, db1) - rt * np.outer(rb, b1))])
                 jac[1] = np.vstack([sw1[i] * kron_b, sw2[i] * kron_db])
@@ -216,29 +227,10 @@ def build_block_graph(problem, search, obs, c0: np.ndarray, block: int):
     """
     import gtsam
 
-    from estimator.observations import displacements
-
-    n, nc = problem.n, problem.n_ctrl
-    bp_all, dbp_all = search.basis_ping, search.dbasis_ping
-    sel = obs.sel
-    bpsi, dbpsi = bp_all[sel][:, 1:], dbp_all[sel][:, 1:]      # heading basis at the soundings, free c
-    basis, dbasis = problem.basis.toarray(), problem.dbasis.toarray()
-    sw1 = np.sqrt(np.broadcast_to(problem.w1, (n,)).astype(float))
-    sw2 = np.sqrt(np.broadcast_to(problem.w2, (n,)).astype(float))
-    sw3 = np.sqrt(np.broadcast_to(problem.w3, (n - 1,)).astype(float))
+    g = _graph_inputs(problem, search, obs)
+    n, nc, bpsi, dbpsi, heading = g["n"], g["nc"], g["bpsi"], g["dbpsi"], g["heading"]
+    basis, dbasis, sw1, sw2, sw3 = g["basis"], g["dbasis"], g["sw1"], g["sw2"], g["sw3"]
     nfree = bpsi.shape[1]
-    cache: dict = {}
-
-    def heading(c_free: np.ndarray):
-        """ψ_i, ψ̇_i at the soundings and d̂, ∂d̂/∂c under c (Eqs. 3, 10), cached per c."""
-        key = c_free.tobytes()
-        if cache.get("key") != key:
-            c = np.concatenate([[0.0], c_free])
-            psi_p, rate_p = bp_all @ c, dbp_all @ c
-            d, dd = displacements(obs, psi_p, rate_p, "corrected", bp_all, dbp_all,
-                                  integrator=search.integrator)
-            cache.update(key=key, psi=psi_p[sel], rate=rate_p[sel], d=d, dd=dd[:, :, 1:])
-        return cache
 
     edges = [*range(0, n, block), n]
     nblk = len(edges) - 1
