@@ -1,7 +1,8 @@
 """How the estimator's cost grows with the number of soundings n.
 
-    python -m benchmarks.fit_scaling [--sizes 500 1000 2000 11400 50000] [--repeat 3] [--no-outer]
-                                     [--no-sweep] [--gtsam-sizes 500 11400 | --no-gtsam]
+    python -m benchmarks.fit_scaling [--sizes 500 1000 2000 11400 50000] [--repeat 3]
+                                     [--timing-runs 5] [--no-outer] [--no-sweep]
+                                     [--gtsam-sizes 500 11400 | --no-gtsam]
 
 Side by side, in one run, on analytic surveys of the paper's size (an elliptical iceberg of
 ≈ 3.4 km perimeter circled once in ≈ 38 min) with the DVL rate raised to give n soundings (every
@@ -17,7 +18,10 @@ ping a sounding). Each size runs in its own subprocess (so its peak memory, ``ru
 - the paper's dense pseudoinverse (Eq. 17, ``numpy.linalg.pinv``) at n ≤ 1000;
 - inner factorisations per fit (one per outer evaluation; the Jacobian reuses it) and Gauss–Newton
   (LM) iterations;
-- the peak resident memory of a subprocess that builds the survey and runs one structured fit.
+- the peak resident memory of a subprocess that builds the survey and runs one structured fit;
+- at n = 11 400 and 50 000, the whole fit again in ``--timing-runs`` − 1 more fresh subprocesses:
+  this machine's speed drifts by tens of per cent between runs, so the targets are checked on the
+  median of the runs, and their range is printed.
 
 Prints a Markdown table of times and ratios, the fitted time-scaling exponents (log–log slope),
 the wall time of the README's quick sweep (``python -m experiments.sweep`` in a subprocess, into a
@@ -179,18 +183,40 @@ def worker_memory(n: int) -> dict:
     return {"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 
 
+def worker_fit_time(n: int, repeat: int) -> dict:
+    """The whole fit's median wall time (s) over ``repeat`` fits after a warm-up, alone."""
+    from estimator import fit
+
+    syn, config = scenario(n)
+    fit(syn.survey, config)
+    return {"fit_s": _median_time(lambda: fit(syn.survey, config), repeat)}
+
+
 def _subprocess(args: list[str]) -> dict:
     out = subprocess.run([sys.executable, "-m", "benchmarks.fit_scaling", *args], cwd=ROOT,
                          capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def run(sizes: list[int], repeat: int) -> list[dict]:
+# the sizes whose whole-fit time is a target (issue 8): timed in several fresh subprocesses
+TARGET_SIZES = (11400, 50000)
+
+
+def run(sizes: list[int], repeat: int, timing_runs: int = 1) -> list[dict]:
+    """One worker row per size; at :data:`TARGET_SIZES` also ``timing_runs`` − 1 more whole-fit
+    timings, each in its own subprocess, interleaved over the sizes (``fit_s_runs``; the machine's
+    speed drifts between runs, and the targets use their median)."""
     rows = []
     for n in sizes:
         row = _subprocess(["--worker", str(n), "--repeat", str(repeat)])
         row.update(_subprocess(["--worker-memory", str(n)]))
+        row["fit_s_runs"] = [row["fit_s"]]
         rows.append(row)
+    for _ in range(timing_runs - 1):
+        for row in rows:
+            if row["n"] in TARGET_SIZES:
+                row["fit_s_runs"].append(_subprocess(["--worker-fit", str(row["n"]), "--repeat",
+                                                      str(repeat)])["fit_s"])
     return rows
 
 
@@ -271,12 +297,17 @@ def targets(rows: list[dict], sweep_s: float | None, gtsam: list[dict] | None = 
         out.append(f"| {name} | {target} | {value} | {'yes' if ok else 'NO'} |")
 
     if rows:
-        r = near(11400)
-        if r is not None:
-            add(f"whole fit at n = {r['n']}", "≤ 0.3 s", f"{r['fit_s']:.3f} s", r["fit_s"] <= 0.3)
+        for size, limit in ((11400, 0.3), (50000, 1.5)):
+            r = near(size)
+            if r is None:
+                continue
+            runs = sorted(r.get("fit_s_runs", [r["fit_s"]]))
+            med = float(np.median(runs))
+            spread = (f" (median of {len(runs)} runs; {runs[0]:.3f}–{runs[-1]:.3f} s, "
+                      f"{sum(t <= limit for t in runs)} of {len(runs)} ≤ {limit} s)" if len(runs) > 1 else "")
+            add(f"whole fit at n = {r['n']}", f"≤ {limit} s", f"{med:.3f} s{spread}", med <= limit)
         r = near(50000)
         if r is not None:
-            add(f"whole fit at n = {r['n']}", "≤ 1.5 s", f"{r['fit_s']:.3f} s", r["fit_s"] <= 1.5)
             add(f"peak memory at n = {r['n']}", "≤ 1 GB", f"{r['peak_rss_mb']:.0f} MB",
                 r["peak_rss_mb"] <= 1024)
         if len(rows) >= 2:
@@ -341,6 +372,9 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000, 11400, 50000])
     parser.add_argument("--repeat", type=int, default=3, help="timings are medians of this many runs")
+    parser.add_argument("--timing-runs", type=int, default=5,
+                        help="fresh subprocesses timing the whole fit at n = 11 400 and 50 000 "
+                             "(the targets use their median)")
     parser.add_argument("--no-outer", action="store_true", help="skip the varpro vs gradient comparison")
     parser.add_argument("--no-sweep", action="store_true", help="skip timing the quick default sweep")
     parser.add_argument("--gtsam-sizes", type=int, nargs="+", default=[500, 11400],
@@ -349,12 +383,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--worker-gtsam", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--worker-memory", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--worker-fit", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.timing_runs < 1 or args.repeat < 1:
+        parser.error(f"--timing-runs and --repeat must be ≥ 1, got {args.timing_runs} and {args.repeat}")
     if args.worker is not None:
         print(json.dumps(worker_time(args.worker, args.repeat)))
         return 0
     if args.worker_memory is not None:
         print(json.dumps(worker_memory(args.worker_memory)))
+        return 0
+    if args.worker_fit is not None:
+        print(json.dumps(worker_fit_time(args.worker_fit, args.repeat)))
         return 0
     if args.worker_gtsam is not None:
         from benchmarks.gtsam_joint import compare
@@ -363,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in r.items()}))
         return 0
     load0 = os.getloadavg()
-    rows = run(args.sizes, args.repeat)
+    rows = run(args.sizes, args.repeat, args.timing_runs)
     sweep_s = None if args.no_sweep else quick_sweep_seconds()
     gtsam = None if args.no_gtsam else gtsam_rows(args.gtsam_sizes)
     load1 = os.getloadavg()
