@@ -284,23 +284,21 @@ def build_block_graph(problem, search, obs, c0: np.ndarray, block: int):
 
     def intervals(k):                                  # Eq. 14 for the intervals i ending in block k
         lo, hi = edges[k], edges[k + 1]
-        i = np.arange(max(lo, 1), hi)
-        r = i.size
-        cur = np.zeros((r, 2, hi - lo, 2))
-        cur[np.arange(r), :, i - lo, :] = np.eye(2)
-        cur = (sw3[i - 1, None, None, None] * cur).reshape(2 * r, -1)
-        if k == 0:
-            keys = [kc, kb(k)]
-        else:                                          # the first interval reaches into block k − 1
+        i = np.arange(max(lo, 1), hi)                  # interval i: b_i − b_{i−1}
+        r, rows = i.size, np.arange(i.size)
+        scale = sw3[i - 1, None, None, None]
+        cur = np.zeros((r, 2, hi - lo, 2))               # ∂/∂B_k, constant
+        cur[rows, :, i - lo, :] = np.eye(2)
+        inside = i - 1 >= lo
+        cur[rows[inside], :, i[inside] - 1 - lo, :] = -np.eye(2)
+        cur = (scale * cur).reshape(2 * r, -1)
+        keys = [kc, kb(k)]
+        if k:                                          # the first interval reaches into block k − 1
             mp = edges[k] - edges[k - 1]
             prev = np.zeros((r, 2, mp, 2))
             prev[0, :, mp - 1, :] = -np.eye(2)
-            prev = (sw3[i - 1, None, None, None] * prev).reshape(2 * r, -1)
+            prev = (scale * prev).reshape(2 * r, -1)
             keys = [kc, kb(k - 1), kb(k)]
-        inside = i[1:] if k else i                       # intervals wholly inside block k
-        jin = np.zeros((r, 2, hi - lo, 2))
-        jin[np.arange(r - inside.size, r), :, inside - 1 - lo, :] = -np.eye(2)
-        cur = cur + (sw3[i - 1, None, None, None] * jin).reshape(2 * r, -1)
 
         def err(this, v, jac):
             h = heading(v.atVector(kc))
