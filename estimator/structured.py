@@ -18,6 +18,11 @@ per :class:`~estimator.inner.InnerProblem` (:class:`Structure`):
 Per heading (:meth:`Structure.factor`) only R(ψ_i), ψ̇_i, the b–P coupling C and the b part of the
 right-hand side are recomputed, all vectorised; the few position control points are eliminated through
 the small dense Schur complement S = D − Cᵀ(M + UUᵀ)⁻¹C (Eq. 17 without a pseudoinverse).
+When every term of M is a scalar times I₂ per sounding pair (no loop-closure pairs, as in the fit's
+pass without them, or isotropic pair weights), M = M_s ⊗ I₂ and the coupling has the structure of a
+complex multiplication (R(ψ) acts on a 2-vector as e^{iψ}): :class:`KroneckerHeading` factors the
+n × n M_s and substitutes 1 + 2 N_x columns of n rows instead of 2 + 2 N_x columns of 2n rows,
+with the same results to rounding.
 The whitened matrix A is applied matrix-free (:meth:`Structure.apply`, :meth:`Structure.apply_t`);
 the sparse A is built only on request (:meth:`Structure.sparse_matrix`).
 """
@@ -134,6 +139,8 @@ class Structure:
         # M's heading-free entries as COO triplets (duplicates summed where they are used)
         idx = np.arange(nb)
         rows, cols, vals = [idx], [idx], [diag]
+        sounding = np.arange(n)                                  # M_s (M = M_s ⊗ I₂), if it is one
+        rows_s, cols_s, vals_s = [sounding], [sounding], [self.w1]
         if self.has_a3:                                          # Eq. 14: chain b_i − b_{i−1}
             self.w3 = _weights(problem.w3, n - 1)
             self.sw3 = np.sqrt(self.w3)
@@ -142,6 +149,11 @@ class Structure:
             rows += [lo, hi, lo, hi]
             cols += [lo, hi, hi, lo]
             vals += [w, w, -w, -w]
+            lo, hi = sounding[:-1], sounding[1:]
+            rows_s += [lo, hi, lo, hi]
+            cols_s += [lo, hi, hi, lo]
+            vals_s += [self.w3, self.w3, -self.w3, -self.w3]
+        self.kronecker = True
         if self.has_a4:                                          # Eq. 15, interpolated form
             p = problem.pair_k.size
             alpha = np.asarray(problem.pair_alpha, dtype=np.float64)
@@ -165,9 +177,19 @@ class Structure:
             rows.append(r.ravel())
             cols.append(c.ravel())
             vals.append(blk.ravel())
+            # isotropic pair weights (√W = s I, exactly): C4ᵀ (LᵀL) C4 = (C4ᵀ s² C4) ⊗ I₂
+            self.kronecker = bool(np.all(lw[:, 0, 1] == 0) and np.all(lw[:, 1, 0] == 0)
+                                  and np.all(lw[:, 0, 0] == lw[:, 1, 1]))
+            if self.kronecker:
+                rs, cs_ = np.broadcast_arrays(pidx[:, :, None], pidx[:, None, :])
+                rows_s.append(rs.ravel())
+                cols_s.append(cs_.ravel())
+                vals_s.append((coef[:, :, None] * coef[:, None, :] * g4[:, None, None, 0, 0]).ravel())
         if self.has_a5:
             self.sw5 = float(np.sqrt(problem.w5))
         self._m_coo = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
+        self._ms_coo = (np.concatenate(rows_s), np.concatenate(cols_s), np.concatenate(vals_s)) \
+            if self.kronecker else None
         self._m_const = None
         self.abs_colsum_b = self.m_const_diag = None   # for the condition estimate, on first use
         self.d = np.kron(gram, np.eye(2))                         # D, internal (c, e) order
@@ -221,6 +243,16 @@ class Structure:
         ab = np.bincount(off * m + pc_low, weights=val[low], minlength=(u + 1) * m)   # duplicates summed
         self.ab_const = ab.reshape(u + 1, m)
         self.order, self.perm, self.iperm, self.bandwidth = order, perm, iperm, u
+        self.ab_const_s = None                                   # M_s in lower band storage
+        if self.kronecker:
+            row, col, val = self._ms_coo
+            pr, pc = inv[row], inv[col]
+            low = pr >= pc
+            off, pc_low = pr[low] - pc[low], pc[low]
+            us = int(off.max())
+            self.ab_const_s = np.bincount(off * n + pc_low, weights=val[low],
+                                          minlength=(us + 1) * n).reshape(us + 1, n)
+            self._expand = _expansion(self.nc, self.has_a5)
         # the b–P coupling's heading-free factors in RCM sounding order, transposed (N_x, n)
         self.w1_basis_t = np.ascontiguousarray((self.w1[:, None] * self.basis)[order].T)
         if self.has_a2:
@@ -290,8 +322,13 @@ class Structure:
 
     # -- one heading ------------------------------------------------------------------------------
 
-    def factor(self, psi_rad: np.ndarray, rate_rad_s: np.ndarray, disp_b_m: np.ndarray) -> Heading:
-        """The heading-dependent values of N and Aᵀ W y, and the factorisation of N (one per heading)."""
+    def factor(self, psi_rad: np.ndarray, rate_rad_s: np.ndarray, disp_b_m: np.ndarray,
+               kronecker: bool | None = None) -> Heading:
+        """The heading-dependent values of N and Aᵀ W y, and the factorisation of N (one per heading):
+        a :class:`KroneckerHeading` when M = M_s ⊗ I₂ (unless ``kronecker=False``), else a
+        :class:`Heading`."""
+        if self.kronecker and kronecker is not False:
+            return KroneckerHeading(self, psi_rad, rate_rad_s, disp_b_m)
         return Heading(self, psi_rad, rate_rad_s, disp_b_m)
 
     def sparse_matrix(self, state: Heading) -> tuple[sp.csr_array, np.ndarray | None]:
@@ -334,24 +371,10 @@ class Heading:
 
     def __init__(self, st: Structure, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
                  disp_b_m: np.ndarray) -> None:
-        self.st = st
-        self.row_slices = st.rows()
-        psi_rad = np.asarray(psi_rad, dtype=np.float64)
-        self.cos, self.sin = np.cos(psi_rad), np.sin(psi_rad)
-        self.rate = np.asarray(rate_rad_s, dtype=np.float64)
-        self.disp = np.asarray(disp_b_m, dtype=np.float64) if st.has_a3 else None
-        cs, sn = self.cos, self.sin
-        rhs_b = st.w1[:, None] * _rot(cs, sn, st.pos[:, :, None], transpose=True)[:, :, 0]  # Rᵀ W1 x̂
+        self._set_heading(st, psi_rad, rate_rad_s, disp_b_m)
         ab = st.ab_const.copy()
         if st.has_a2:
-            w2r = st.w2 * self.rate
-            rhs_b += w2r[:, None] * _rotj(cs, sn, st.vel[:, :, None], transpose=True)[:, :, 0]
             ab[0] += np.repeat(st.w2 * self.rate**2, 2)[st.perm]                # w2 ψ̇² I (Eq. 13)
-        if st.has_a3:                                                           # D3ᵀ W3 d̂ (Eq. 14)
-            wd = st.w3[:, None] * self.disp
-            rhs_b[1:] += wd
-            rhs_b[:-1] -= wd
-        self.rhs = np.concatenate([rhs_b.ravel(), st.rhs_p])
         self.m_diag_extra = ab[0] - st.ab_const[0]
         try:
             self.chol = cholesky_banded(ab, lower=True, check_finite=False)
@@ -364,10 +387,14 @@ class Heading:
         # L⁻¹ [U, C] and one Gram FᵀF; Q W itself is never needed (see :meth:`solve`).
         self.fw = self._fwd_permuted(self._coupling_t().T)       # L⁻¹ [U, C], RCM order
         self.a5 = a5 = 2 if st.has_a5 else 0
-        gram = _tmm(self.fw, self.fw)
         self.v = self.fw[:, :a5] if a5 else None
         self.w = self.fw[:, a5:]                                 # L⁻¹ C
-        schur = st.d - gram[a5:, a5:]
+        self._eliminate(_tmm(self.fw, self.fw))
+
+    def _eliminate(self, gram: np.ndarray) -> None:
+        """K and VᵀW (A5, Woodbury) and the factored Schur complement S of P from the Gram FᵀF."""
+        a5 = self.a5
+        schur = self.st.d - gram[a5:, a5:]
         if a5:
             self.k = np.linalg.inv(np.eye(2) + gram[:2, :2])
             self.vtw = gram[:2, 2:]                              # VᵀW
@@ -377,6 +404,26 @@ class Heading:
         except LinAlgError as exc:
             raise EstimatorError("inner least squares is singular: the position spline control points "
                                  "are not determined (too few soundings per knot span?)") from exc
+
+    def _set_heading(self, st: Structure, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
+                     disp_b_m: np.ndarray) -> None:
+        """R(ψ_i), ψ̇_i, d̂ and the right-hand side Aᵀ W y (Eqs. 12–14) under this heading."""
+        self.st = st
+        self.row_slices = st.rows()
+        psi_rad = np.asarray(psi_rad, dtype=np.float64)
+        self.cos, self.sin = np.cos(psi_rad), np.sin(psi_rad)
+        self.rate = np.asarray(rate_rad_s, dtype=np.float64)
+        self.disp = np.asarray(disp_b_m, dtype=np.float64) if st.has_a3 else None
+        cs, sn = self.cos, self.sin
+        rhs_b = st.w1[:, None] * _rot(cs, sn, st.pos[:, :, None], transpose=True)[:, :, 0]  # Rᵀ W1 x̂
+        if st.has_a2:
+            w2r = st.w2 * self.rate
+            rhs_b += w2r[:, None] * _rotj(cs, sn, st.vel[:, :, None], transpose=True)[:, :, 0]
+        if st.has_a3:                                                           # D3ᵀ W3 d̂ (Eq. 14)
+            wd = st.w3[:, None] * self.disp
+            rhs_b[1:] += wd
+            rhs_b[:-1] -= wd
+        self.rhs = np.concatenate([rhs_b.ravel(), st.rhs_p])
 
     def _coupling_t(self) -> np.ndarray:
         """[U, C]ᵀ in the RCM sounding order q (sounding i = order[q]), shape (2 + 2 N_x, 2n).
@@ -461,18 +508,22 @@ class Heading:
         rhs = rhs.reshape(rhs.shape[0], -1)
         nb = 2 * self.st.n
         t = self._fwd(rhs[:nb])
-        ft = _tmm(self.fw, t)                                    # [Vᵀt; Wᵀt]
+        y, x_p = self._small_solve(_tmm(self.fw, t), rhs[nb:])
+        x_b = self._bwd(t - _mm(self.fw, y))
+        out = np.concatenate([x_b, x_p], axis=0)
+        return out[:, 0] if vec else out
+
+    def _small_solve(self, ft: np.ndarray, rhs_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """From Fᵀt = [Vᵀt; Wᵀt] and r_P: y = [K (Vᵀt − VᵀW x_P); x_P] and x_P (see :meth:`solve`)."""
         a5 = self.a5
         wqt = ft[a5:]
         if a5:
             wqt = wqt - self.vtw.T @ (self.k @ ft[:a5])
-        x_p = cho_solve(self.schur, rhs[nb:] - wqt, check_finite=False)
+        x_p = cho_solve(self.schur, rhs_p - wqt, check_finite=False)
         y = x_p
         if a5:
             y = np.concatenate([self.k @ (ft[:a5] - self.vtw @ x_p), x_p], axis=0)
-        x_b = self._bwd(t - _mm(self.fw, y))
-        out = np.concatenate([x_b, x_p], axis=0)
-        return out[:, 0] if vec else out
+        return y, x_p
 
     @property
     def rot(self) -> np.ndarray:
@@ -511,6 +562,177 @@ class Heading:
         ac = np.abs(self._coupling_t()[self.a5:])               # |C|ᵀ, RCM order: (2 N_x, 2n)
         col_b[st.perm] += ac.sum(axis=0)
         col_p = ac.sum(axis=1) + np.abs(st.d).sum(axis=0)
+        col = np.concatenate([col_b, col_p])
+        if st.has_a5:
+            col[: 2 * st.n] += st.sw5**2 * st.n
+        return col
+
+
+def _expansion(nc: int, has_a5: bool) -> np.ndarray:
+    """E (2, 1 + 2 N_x, 2 + 2 N_x) (without A5: (2, 2 N_x, 2 N_x)) with F = [V, W] = L⁻¹[U, C]
+    recovered from the n-row F_s = L_s⁻¹ [u, p_1..p_Nx, q_1..q_Nx] as component a of F = F_s E[a].
+
+    L = L_s ⊗ I₂; U = u ⊗ I₂ (u = √w5 1, Eq. 16); C's columns (c, 0) and (c, 1) are [p_c, −q_c]
+    and [q_c, p_c] over the (north, east) components, as C = Rᵀ w1 B + (R J)ᵀ w2 ψ̇ Ḃ (Eqs. 12,
+    13) with R = [[cos, −sin], [sin, cos]] and R J = [[−sin, −cos], [cos, −sin]]."""
+    h = 1 if has_a5 else 0
+    a5 = 2 * h
+    e = np.zeros((2, h + 2 * nc, a5 + 2 * nc))
+    if has_a5:
+        e[0, 0, 0] = e[1, 0, 1] = 1.0                  # V = [[u, 0], [0, u]]
+    c = np.arange(nc)
+    pc, qc, col0 = h + c, h + nc + c, a5 + 2 * c
+    e[0, pc, col0], e[1, qc, col0] = 1.0, -1.0          # column (c, 0) = [p_c, −q_c]
+    e[0, qc, col0 + 1] = e[1, pc, col0 + 1] = 1.0       # column (c, 1) = [q_c, p_c]
+    return e
+
+
+class KroneckerHeading(Heading):
+    """:class:`Heading` for M = M_s ⊗ I₂ (no pairs, or isotropic pair weights): the banded Cholesky
+    L_s of the n × n M_s, and F_s = L_s⁻¹ [u, p, q] (n, 1 + 2 N_x; RCM order, Fortran order) in
+    place of F = L⁻¹ [U, C] (2n, 2 + 2 N_x): F = F_s E[a] per component (:func:`_expansion`),
+    p_c = w1 B_c cos ψ − w2 ψ̇ Ḃ_c sin ψ and q_c = w1 B_c sin ψ + w2 ψ̇ Ḃ_c cos ψ (Eqs. 12, 13).
+    The b unknowns (2n, k) enter the substitutions as (n, 2k): north columns, then east.
+    The full-size ``chol``, ``fw``, ``v`` and ``w`` are built on request (for the uncertainty).
+    """
+
+    def __init__(self, st: Structure, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
+                 disp_b_m: np.ndarray) -> None:
+        self._set_heading(st, psi_rad, rate_rad_s, disp_b_m)
+        ab = st.ab_const_s.copy()
+        extra = st.w2 * self.rate**2 if st.has_a2 else np.zeros(st.n)          # w2 ψ̇² (Eq. 13)
+        ab[0] += extra[st.order]
+        self.m_diag_extra = np.repeat(extra, 2)[st.perm]
+        try:
+            self.chol_s = cholesky_banded(ab, lower=True, check_finite=False)
+        except LinAlgError as exc:
+            raise NotBanded(f"banded Cholesky failed ({exc})") from exc
+        self._chol_s_upper = _lower_to_upper_band(self.chol_s)
+        self.a5 = 2 if st.has_a5 else 0
+        self.fs = self._solve_s(self.chol_s, self._coupling_s().T)     # F_s, RCM order
+        gs = _tmm(self.fs, self.fs)
+        e = st._expand
+        self._eliminate(e[0].T @ gs @ e[0] + e[1].T @ gs @ e[1])       # FᵀF = Σ_a E[a]ᵀ F_sᵀF_s E[a]
+        self._fw = None
+
+    def _coupling_s(self) -> np.ndarray:
+        """[u, p_1..p_Nx, q_1..q_Nx]ᵀ (1 + 2 N_x, n) in the RCM sounding order (u only with A5)."""
+        st = self.st
+        n, nc = st.n, st.nc
+        h = 1 if st.has_a5 else 0
+        out = np.empty((h + 2 * nc, n))
+        if h:
+            out[0] = st.sw5
+        o = st.order
+        c_o, s_o = self.cos[o], self.sin[o]
+        wb = st.w1_basis_t                                       # (N_x, n): w1 B, RCM order
+        p, q = out[h:h + nc], out[h + nc:]
+        np.multiply(wb, c_o, out=p)
+        np.multiply(wb, s_o, out=q)
+        if st.has_a2:
+            wdb = st.w2_dbasis_t * self.rate[o][None, :]        # w2 ψ̇ Ḃ, RCM order
+            p -= wdb * s_o
+            q += wdb * c_o
+        return out
+
+    @staticmethod
+    def _solve_s(band: np.ndarray, v: np.ndarray, uplo: str = "L") -> np.ndarray:
+        x, info = dtbtrs(band, np.asfortranarray(v), uplo=uplo, trans="N", overwrite_b=1)
+        if info != 0:
+            raise EstimatorError(f"inner least squares: banded triangular solve failed (info {info})")
+        return x
+
+    def _to_s(self, v: np.ndarray) -> np.ndarray:
+        """b-rows (2n, k), original order → (n, 2k) in the RCM order (north columns, then east)."""
+        n = self.st.n
+        k = v.shape[1]
+        buf = np.empty((n, 2 * k), order="F")
+        v3 = v.reshape(n, 2, k)
+        np.take(v3[:, 0], self.st.order, axis=0, out=buf[:, :k])
+        np.take(v3[:, 1], self.st.order, axis=0, out=buf[:, k:])
+        return buf
+
+    def _from_s(self, x: np.ndarray, permuted: bool) -> np.ndarray:
+        """(n, 2k) in the RCM order → b-rows (2n, k), in the RCM order or (``permuted``=False) not."""
+        n, k = self.st.n, x.shape[1] // 2
+        out = np.empty((n, 2, k))
+        if permuted:
+            out[:, 0], out[:, 1] = x[:, :k], x[:, k:]
+        else:
+            out[self.st.order, 0], out[self.st.order, 1] = x[:, :k], x[:, k:]
+        return out.reshape(2 * n, k)
+
+    def _fwd(self, v: np.ndarray) -> np.ndarray:
+        """L⁻¹ v[perm] (v (2n, k) in the original order; result in the RCM order)."""
+        v = np.asarray(v, dtype=np.float64)
+        return self._from_s(self._solve_s(self.chol_s, self._to_s(v.reshape(v.shape[0], -1))), True)
+
+    def _bwd(self, v: np.ndarray) -> np.ndarray:
+        """L⁻ᵀ v (v (2n, k) in the RCM order, result in the original order)."""
+        n = self.st.n
+        v = np.asarray(v, dtype=np.float64).reshape(2 * n, -1)
+        k = v.shape[1]
+        v3 = v.reshape(n, 2, k)
+        buf = np.empty((n, 2 * k), order="F")
+        buf[:, :k], buf[:, k:] = v3[:, 0], v3[:, 1]
+        return self._from_s(self._solve_s(self._chol_s_upper, buf, "U"), False)
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """N⁻¹ rhs as :meth:`Heading.solve`, with the substitutions on n rows and 2k columns."""
+        rhs = np.asarray(rhs, dtype=np.float64)
+        vec = rhs.ndim == 1
+        rhs = rhs.reshape(rhs.shape[0], -1)
+        n = self.st.n
+        k = rhs.shape[1]
+        t = self._solve_s(self.chol_s, self._to_s(rhs[:2 * n]))          # L⁻¹ r_b, (n, 2k)
+        gt = _tmm(self.fs, t)                                            # F_sᵀ t, (1 + 2N_x, 2k)
+        e = self.st._expand
+        y, x_p = self._small_solve(e[0].T @ gt[:, :k] + e[1].T @ gt[:, k:], rhs[2 * n:])
+        t -= _mm(self.fs, np.concatenate([e[0] @ y, e[1] @ y], axis=1))  # t − F y
+        x_b = self._from_s(self._solve_s(self._chol_s_upper, t, "U"), False)
+        out = np.concatenate([x_b, x_p], axis=0)
+        return out[:, 0] if vec else out
+
+    @property
+    def chol(self) -> np.ndarray:
+        """L = L_s ⊗ I₂ in LAPACK lower band storage (2 u_s + 1, 2n), RCM order."""
+        us, n = self.chol_s.shape[0] - 1, self.st.n
+        band = np.zeros((2 * us + 1, 2 * n))
+        band[0::2, 0::2] = band[0::2, 1::2] = self.chol_s
+        return band
+
+    @property
+    def fw(self) -> np.ndarray:
+        """F = L⁻¹ [U, C] (2n, 2 + 2 N_x), RCM order, Fortran order (built on request)."""
+        if self._fw is None:
+            e = self.st._expand
+            full = np.empty((self.st.n, 2, e.shape[2]))
+            full[:, 0], full[:, 1] = self.fs @ e[0], self.fs @ e[1]
+            self._fw = np.asfortranarray(full.reshape(2 * self.st.n, -1))
+        return self._fw
+
+    @property
+    def v(self) -> np.ndarray | None:
+        return self.fw[:, :self.a5] if self.a5 else None
+
+    @property
+    def w(self) -> np.ndarray:
+        return self.fw[:, self.a5:]
+
+    def normal_abs_colsum(self) -> np.ndarray:
+        """As :meth:`Heading.normal_abs_colsum`: row (i, a) of |C| sums to Σ_c |p_ic| + |q_ic|, as
+        does column (c, e) over i."""
+        st = self.st
+        if st.abs_colsum_b is None:
+            st.abs_colsum_b = np.asarray(abs(st.m_const).sum(axis=0)).ravel()
+            st.m_const_diag = st.m_const.diagonal()
+        base = st.m_const_diag
+        col_b = st.abs_colsum_b + np.abs(base + self.m_diag_extra[st.iperm]) - np.abs(base)
+        h, nc = self.a5 // 2, st.nc
+        pq = np.abs(self._coupling_s()[h:])
+        s_pq = pq[:nc] + pq[nc:]                                 # (N_x, n), RCM order
+        col_b[st.perm] += np.repeat(s_pq.sum(axis=0), 2)
+        col_p = np.repeat(s_pq.sum(axis=1), 2) + np.abs(st.d).sum(axis=0)
         col = np.concatenate([col_b, col_p])
         if st.has_a5:
             col[: 2 * st.n] += st.sw5**2 * st.n

@@ -117,6 +117,54 @@ def test_normal_equations_equal_those_of_the_explicit_jacobian(objectives, solve
                                jtr, rtol=1e-12, atol=1e-12 * np.abs(jtr).max())
 
 
+def _free_problem(problem=PROBLEM):
+    return dataclasses.replace(problem, objectives=tuple(o for o in problem.objectives if o != "A4"))
+
+
+@pytest.mark.parametrize("case", ["no pairs", "isotropic pairs", "no A5", "no A2"])
+def test_kronecker_heading_equals_the_general_heading(case):
+    # M = M_s ⊗ I₂: the n-row factorisation gives what the 2n-row one gives, piece by piece
+    problem = {"no pairs": _free_problem(), "isotropic pairs": dataclasses.replace(PROBLEM, pair_whiten=None),
+               "no A5": dataclasses.replace(_free_problem(), objectives=("A1", "A2", "A3")),
+               "no A2": dataclasses.replace(PROBLEM, pair_whiten=None,
+                                            objectives=("A1", "A3", "A4", "A5"))}[case]
+    st_ = structured.Structure(problem)
+    assert st_.kronecker
+    args = _heading(C0 + 0.05 * np.sin(np.arange(C0.size)))
+    kron, general = st_.factor(*args), st_.factor(*args, kronecker=False)
+    assert isinstance(kron, structured.KroneckerHeading) and not isinstance(general, structured.KroneckerHeading)
+    # without A5 the frame origin is weakly determined (METHOD.md, "Gauges"): rounding differences
+    # grow by κ(N) along it
+    tol = 1e-7 if case == "no A5" else 1e-12
+    rhs = np.random.default_rng(3).normal(size=(general.rhs.size, 4))
+    x = general.solve(rhs)
+    np.testing.assert_allclose(kron.solve(rhs), x, rtol=0, atol=tol * np.abs(x).max())
+    x = general.solve(general.rhs)
+    np.testing.assert_allclose(kron.solve(kron.rhs), x, rtol=0, atol=tol * np.abs(x).max())
+    np.testing.assert_allclose(kron.fw, general.fw, rtol=0, atol=1e-12 * np.abs(general.fw).max())
+    np.testing.assert_allclose(kron.qw, general.qw, rtol=0, atol=1e-12 * np.abs(general.qw).max())
+    np.testing.assert_allclose(kron.schur[0], general.schur[0], rtol=1e-12, atol=1e-12 * np.abs(general.schur[0]).max())
+    np.testing.assert_allclose(kron.normal_abs_colsum(), general.normal_abs_colsum(), rtol=1e-13)
+    v = np.random.default_rng(4).normal(size=(2 * st_.n, 3))
+    np.testing.assert_allclose(kron._fwd(v), general._fwd(v), rtol=1e-12, atol=1e-12 * np.abs(v).max())
+    np.testing.assert_allclose(kron._bwd(v), general._bwd(v), rtol=1e-12, atol=1e-12 * np.abs(v).max())
+    from estimator import uncertainty   # the covariance reads the full-size factor: built on request
+
+    for a, b in zip(uncertainty.normal_inverse_blocks(inner._StructuredSystem(kron)),
+                    uncertainty.normal_inverse_blocks(inner._StructuredSystem(general)), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=max(tol, 1e-10) * np.abs(b).max())
+
+
+def test_anisotropic_pairs_take_the_general_heading():
+    # one pair off the scalar form is enough to break M = M_s ⊗ I₂
+    assert not structured.Structure(PROBLEM).kronecker
+    whiten = np.broadcast_to(np.eye(2), (PROBLEM.pair_k.size, 2, 2)).copy()
+    assert structured.Structure(dataclasses.replace(PROBLEM, pair_whiten=whiten)).kronecker
+    whiten[-1, 1, 1] = 0.5
+    st_ = structured.Structure(dataclasses.replace(PROBLEM, pair_whiten=whiten))
+    assert not st_.kronecker and type(st_.factor(*_heading(C0))) is structured.Heading
+
+
 @given(u=st.integers(0, 12), m=st.integers(1, 40), seed=st.integers(0, 2**31 - 1))
 def test_lower_to_upper_band_storage(u, m, seed):
     # the strided conversion against the dense matrix it stores: Lᵀ in LAPACK upper band storage
