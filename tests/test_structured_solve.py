@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.integrate import cumulative_simpson
 from synthetic import make_survey
 
-from estimator import inner, method_preset, structured
+from estimator import inner, method_preset, structured, uncertainty
 from estimator.fit import fit, prepare
 from estimator.observations import displacements, segment_integrator
 
@@ -132,7 +132,7 @@ def test_kronecker_heading_equals_the_general_heading(case):
     assert st_.kronecker
     args = _heading(C0 + 0.05 * np.sin(np.arange(C0.size)))
     kron, general = st_.factor(*args), st_.factor(*args, kronecker=False)
-    assert isinstance(kron, structured.KroneckerHeading) and not isinstance(general, structured.KroneckerHeading)
+    assert type(kron) is structured.KroneckerHeading and type(general) is structured.Heading
     # without A5 the frame origin is weakly determined (METHOD.md, "Gauges"): rounding differences
     # grow by κ(N) along it
     tol = 1e-7 if case == "no A5" else 1e-12
@@ -143,13 +143,13 @@ def test_kronecker_heading_equals_the_general_heading(case):
     np.testing.assert_allclose(kron.solve(kron.rhs), x, rtol=0, atol=tol * np.abs(x).max())
     np.testing.assert_allclose(kron.fw, general.fw, rtol=0, atol=1e-12 * np.abs(general.fw).max())
     np.testing.assert_allclose(kron.qw, general.qw, rtol=0, atol=1e-12 * np.abs(general.qw).max())
-    np.testing.assert_allclose(kron.schur[0], general.schur[0], rtol=1e-12, atol=1e-12 * np.abs(general.schur[0]).max())
+    schur = general.schur[0]
+    np.testing.assert_allclose(kron.schur[0], schur, rtol=1e-12, atol=1e-12 * np.abs(schur).max())
     np.testing.assert_allclose(kron.normal_abs_colsum(), general.normal_abs_colsum(), rtol=1e-13)
     v = np.random.default_rng(4).normal(size=(2 * st_.n, 3))
     np.testing.assert_allclose(kron._fwd(v), general._fwd(v), rtol=1e-12, atol=1e-12 * np.abs(v).max())
     np.testing.assert_allclose(kron._bwd(v), general._bwd(v), rtol=1e-12, atol=1e-12 * np.abs(v).max())
-    from estimator import uncertainty   # the covariance reads the full-size factor: built on request
-
+    # the covariance reads the full-size factor: built on request
     for a, b in zip(uncertainty.normal_inverse_blocks(inner._StructuredSystem(kron)),
                     uncertainty.normal_inverse_blocks(inner._StructuredSystem(general)), strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=max(tol, 1e-10) * np.abs(b).max())
