@@ -20,6 +20,7 @@ from estimator.blas_threads import single_blas_thread
 from estimator.config import FitConfig, method_preset
 from estimator.errors import EstimatorError
 from estimator.estimate import Estimate
+from estimator.heap import keep_freed_heap
 from estimator.loop_closure import LoopPairs, closure_objective, find_pairs, pairs_on_track, sounding_track
 from estimator.observations import Observations, build_observations, rotate
 from estimator.outer import HeadingSearch, gradient_descent, varpro
@@ -84,6 +85,7 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, headin
     is the inner solution (Eq. 17) under that heading, interpolated linearly to the DVL pings.
     Raises :class:`EstimatorError` on bad input; never returns a non-finite map.
     """
+    keep_freed_heap()   # the fit's temporaries reuse freed heap, not fresh pages (estimator.heap)
     with single_blas_thread():
         return _fit(survey, config, pairs, heading)
 

@@ -36,6 +36,11 @@ def rotate(psi_rad: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return np.stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]], axis=1)
 
 
+def _rotate_cs(c: np.ndarray, s: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """:func:`rotate` with cos ψ, sin ψ given (for several vectors under one heading)."""
+    return np.stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]], axis=1)
+
+
 def perp(xy: np.ndarray) -> np.ndarray:
     """``J x`` for rows of ``xy``: (x, y) → (−y, x)."""
     return np.stack([-xy[:, 1], xy[:, 0]], axis=1)
@@ -336,16 +341,70 @@ def segment_integrator(obs: Observations) -> sp.csr_array | None:
     return sp.csr_array((vals, (rows, cols)), shape=(obs.n - 1, m))
 
 
+class Eq10Jacobian:
+    """∂d̂/∂c of the corrected Eq. 10 (n−1, 2, N) as one sparse product, for a heading basis fixed
+    per search (built once, used for every heading).
+
+    With S the interval integrator (:func:`segment_integrator`), Δ the difference at consecutive
+    soundings (Δx)_i = x_{sel[i+1]} − x_{sel[i]}, and per ping a = −J R w + ψ̇ R g and J R g
+    (R = R_bI R_Iv, w = −u, g = r), component e of ∂d̂/∂c is
+
+        S (a_e ⊙ B_ψ) + S ((JRg)_e ⊙ Ḃ_ψ) − Δ ((JRg)_e ⊙ B_ψ)
+
+    (the integral's and the lever arms' parts). With Z = [B_ψ; Ḃ_ψ] (2m, N) at the pings this is
+    K Z, K (2(n−1), 2m) sparse with rows interleaved (i, e): its pattern and fixed coefficients are
+    built here, and a heading only scales K's entries by the per-ping a_e and (JRg)_e.
+    """
+
+    def __init__(self, obs: Observations, integrator: sp.csr_array, basis_ping: np.ndarray,
+                 dbasis_ping: np.ndarray) -> None:
+        m, sel = obs.t_ping_s.size, obs.sel
+        s = sp.csr_array(integrator)
+        s.sort_indices()
+        rows_s = np.repeat(np.arange(s.shape[0]), np.diff(s.indptr))
+        n1 = s.shape[0]
+        per_row, cols, coef, src = [], [], [], []
+        for e in (0, 1):
+            # S (a_e ⊙ B): columns c, V index e m + c; S ((JRg)_e ⊙ Ḃ): columns m + c, V 2m + e m + c;
+            # −Δ ((JRg)_e ⊙ B): −1 at sel[i+1], +1 at sel[i], V 2m + e m + sel
+            parts = [(rows_s, s.indices, s.data, e * m + s.indices),
+                     (rows_s, m + s.indices, s.data, 2 * m + e * m + s.indices),
+                     (np.arange(n1), sel[1:], -np.ones(n1), 2 * m + e * m + sel[1:]),
+                     (np.arange(n1), sel[:-1], np.ones(n1), 2 * m + e * m + sel[:-1])]
+            for r, c, v, v_index in parts:
+                per_row.append(2 * r + e)
+                cols.append(c)
+                coef.append(v)
+                src.append(v_index)
+        row = np.concatenate(per_row)
+        order = np.argsort(row, kind="stable")
+        self.indices = np.concatenate(cols)[order].astype(np.int32)
+        self.coef = np.concatenate(coef)[order]
+        self.src = np.concatenate(src)[order]
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=2 * n1))]).astype(np.int32)
+        self.shape = (2 * n1, 2 * m)
+        self.stacked = np.ascontiguousarray(np.vstack([basis_ping, dbasis_ping]))   # Z
+
+    def __call__(self, a: np.ndarray, jrg: np.ndarray) -> np.ndarray:
+        """∂d̂/∂c (n−1, 2, N) for a, J R g (m, 2) at the pings."""
+        values = np.concatenate([a.T.ravel(), jrg.T.ravel()])
+        k = sp.csr_array((self.coef * values[self.src], self.indices, self.indptr), shape=self.shape)
+        return (k @ self.stacked).reshape(-1, 2, self.stacked.shape[1])
+
+
 def displacements(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray, eq10: str,
                   basis_ping: np.ndarray | None = None,
                   dbasis_ping: np.ndarray | None = None,
-                  integrator: sp.csr_array | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+                  integrator: sp.csr_array | None = None,
+                  jacobian: Eq10Jacobian | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """b-frame displacements ``d̂_i`` (n−1, 2) under the heading sampled at the pings (Eq. 10).
 
     With ``basis_ping`` / ``dbasis_ping`` (m, N_ψ: heading basis and its time derivative at the
     pings) also returns ``∂d̂/∂c`` of shape (n−1, 2, N_ψ) for the heading control points ``c``.
     ``integrator`` is :func:`segment_integrator` of ``obs`` (pass it to avoid rebuilding it per
-    heading); without it the cumulative Simpson integral is taken directly.
+    heading); without it the cumulative Simpson integral is taken directly. ``jacobian``: an
+    :class:`Eq10Jacobian` of these bases and that integrator, which then gives ``∂d̂/∂c`` (corrected
+    Eq. 10) in one sparse product.
     """
     sel = obs.sel
     g = obs.range_ned_ping
@@ -363,8 +422,10 @@ def displacements(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray
                - perp(b)[:, :, None] * basis_ping[sel[1:]][:, None, :])
         return d, jac
     # corrected Eq. 10: integrand R_bI R_Iv (−u) + ψ̇ J R_bI R_Iv r at every ping
-    rw = rotate(-psi_ping, obs.neg_u_ned_ping)
-    rg = rotate(-psi_ping, g)
+    neg_psi = -psi_ping
+    c, s = np.cos(neg_psi), np.sin(neg_psi)
+    rw = _rotate_cs(c, s, obs.neg_u_ned_ping)
+    rg = _rotate_cs(c, s, g)
     jrg = perp(rg)
     q = rw + rate_ping[:, None] * jrg
     lever = rg[sel]
@@ -383,6 +444,8 @@ def displacements(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray
         return d, None
     # ∂q/∂c_j = B_j (−J R w + ψ̇ R g) + Ḃ_j J R g
     a = -perp(rw) + rate_ping[:, None] * rg
+    if jacobian is not None:
+        return d, jacobian(a, jrg)
     dq = a[:, :, None] * basis_ping[:, None, :] + jrg[:, :, None] * dbasis_ping[:, None, :]
     m, _, nc = dq.shape
     dint = integrate(dq.reshape(m, 2 * nc)).reshape(-1, 2, nc)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estimator import inner
-from estimator.observations import Observations, displacements, segment_integrator
+from estimator.observations import Eq10Jacobian, Observations, displacements, segment_integrator
 from estimator.splines import SplineBasis
 
 
@@ -37,6 +37,7 @@ class HeadingSearch:
     basis_ping: np.ndarray = field(init=False)
     dbasis_ping: np.ndarray = field(init=False)
     integrator: object = field(init=False)
+    eq10_jacobian: object = field(init=False)
     _cache: dict = field(init=False, default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -50,6 +51,9 @@ class HeadingSearch:
         # Eq. 10's interval integrals are linear in the integrand and depend only on the ping
         # times: one sparse operator for every heading (no cumulative sum per evaluation)
         self.integrator = segment_integrator(self.obs)
+        # and ∂d̂/∂c as one sparse product whose pattern is fixed for the search
+        self.eq10_jacobian = None if self.integrator is None or self.eq10 != "corrected" else \
+            Eq10Jacobian(self.obs, self.integrator, self._free_ping, self._dfree_ping)
 
     def with_problem(self, problem: inner.InnerProblem) -> HeadingSearch:
         """The same search (observations, heading basis, Eq. 10 form) for another inner problem:
@@ -80,7 +84,7 @@ class HeadingSearch:
         want_jac = "A3" in self.problem.objectives
         disp, ddisp = displacements(self.obs, psi_ping, rate_ping, self.eq10,     # Eq. 10
                                     self._free_ping if want_jac else None, self._dfree_ping,
-                                    integrator=self.integrator)
+                                    integrator=self.integrator, jacobian=self.eq10_jacobian)
         sel = self.obs.sel
         sol = inner.solve(self.problem, psi_ping[sel], rate_ping[sel], disp, refine=refine)   # Eq. 17
         self.inner_solves += 1

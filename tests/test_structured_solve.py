@@ -274,6 +274,27 @@ def test_displacements_with_the_integrator_equal_the_cumulative_path(eq10, monke
     np.testing.assert_allclose(fast[1], slow[1], atol=1e-10)
 
 
+@pytest.mark.parametrize("pings_per_sounding", [1, 3])
+def test_eq10_jacobian_operator_equals_the_cumulative_path(pings_per_sounding, monkeypatch):
+    # ∂d̂/∂c as one sparse product (the search's operator) against the outer products and the
+    # cumulative Simpson integral, with one and with several pings per sounding interval
+    config = CONFIG.replace(sounding_interval_s=CONFIG.sounding_interval_s * 2 * pings_per_sounding)
+    obs, _, _, _, _, _, search, _ = prepare(SYN.survey, config)
+    assert np.all(np.diff(obs.sel) == pings_per_sounding) or pings_per_sounding == 1
+    c = search.full(C0 + 0.05 * np.cos(np.arange(C0.size)))
+    bp, dbp = search._free_ping, search._dfree_ping
+    psi, rate = search.basis_ping @ c, search.dbasis_ping @ c
+    fast = displacements(obs, psi, rate, "corrected", bp, dbp, integrator=search.integrator,
+                         jacobian=search.eq10_jacobian)
+    import estimator.observations as obs_mod
+
+    monkeypatch.setattr(obs_mod, "segment_integrator", lambda obs: None)
+    slow = displacements(obs, psi, rate, "corrected", bp, dbp)
+    assert fast[1].shape == slow[1].shape == (obs.n - 1, 2, C0.size)
+    np.testing.assert_allclose(fast[0], slow[0], atol=1e-10)
+    np.testing.assert_allclose(fast[1], slow[1], atol=1e-10 * np.abs(slow[1]).max())
+
+
 def test_the_whole_fit_equals_the_fit_on_the_oracle_path():
     # the fit as it ran before the structured solver (generic splu inner solve with no refinement
     # step, cumulative-Simpson Eq. 10), as benchmarks.fit_scaling compares them: same map, same cost
