@@ -503,8 +503,8 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     :func:`heading_jacobian`, without forming J or G (rows × N_ψ).
 
     With G = ∂(WA)θ* − ∂(Wy), H = AᵀW G, D = ∂(WA)ᵀ r and Z = N⁻¹ (H + D), J = G − WA Z gives
-    JᵀJ = GᵀG − HᵀZ − ZᵀH + Zᵀ N Z = GᵀG − HᵀZ + ZᵀD (since N Z = H + D), and
-    Jᵀr = Gᵀr − Zᵀ AᵀW r = Gᵀr, as AᵀW r = 0 at θ* (the inner normal equations, Eq. 17).
+    JᵀJ = GᵀG − HᵀZ − ZᵀH + Zᵀ N Z = GᵀG − HᵀZ + ZᵀD (since N Z = H + D), whose symmetric part is
+    GᵀG + sym((D − H)ᵀZ); and Jᵀr = Gᵀr − Zᵀ AᵀW r = Gᵀr, as AᵀW r = 0 at θ* (Eq. 17).
 
     G's rows are per-sounding 2-vectors times heading-basis rows β_i = B_ψ(t_i), β̇_i = Ḃ_ψ(t_i)
     (s = √w, q = ψ̇_i, R = R(ψ_i), JR = RJ; A1: s1 JRb βᵀ, Eq. 12; A2: s2 (JRb β̇ᵀ − q Rb βᵀ),
@@ -514,6 +514,7 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     """
     n = problem.n
     rows = sol.rows
+    k = basis_psi.shape[1]
     cs, sn = np.cos(psi_rad), np.sin(psi_rad)
     b = sol.sounding_b_m
     b0, b1 = b[:, 0], b[:, 1]
@@ -522,61 +523,62 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     jb = np.column_stack([-b1, b0])                                     # J b
     bb = b0 * b0 + b1 * b1                                              # |b|² = |J R b|²
     beta, dbeta = basis_psi, dbasis_psi
-
-    def outer2(u, a, v=None, c=None):   # (n, 2, k): u_i ⊗ a_i (+ v_i ⊗ c_i)
-        out = u[:, :, None] * a[:, None, :]
-        if v is not None:
-            out += v[:, :, None] * c[:, None, :]
-        return out
-
-    # b-rows of H = hu ⊗ β + hv ⊗ β̇ (+ A3's differences); of D = du ⊗ β + dv ⊗ β̇.
-    # P-rows of H: Σ_i B_i ⊗ (p1_i ⊗ β_i) + Ḃ_i ⊗ (p2_i ⊗ β̇_i + p3_i ⊗ β_i).
-    zeros = np.zeros((n, 2))
-    hu, hv, du, dv, p1, p2, p3 = (zeros.copy() for _ in range(7))
-    gtg = np.zeros((beta.shape[1], beta.shape[1]))
     gtr = _gtr(problem, sol, rb, jrb, rate_rad_s, beta, dbeta, ddisp)
+    # per-sounding 2-vectors: the b-rows of H are hu ⊗ β + hv ⊗ β̇ (+ A3's differences), of D
+    # du ⊗ β + dv ⊗ β̇; the P-rows of H are Σ_i B_i ⊗ (p1_i ⊗ β_i) + Ḃ_i ⊗ (p2_i ⊗ β̇_i + p3_i ⊗ β_i)
+    hu = np.zeros((n, 2))
+    hv, du, dv, p1, p2, p3 = hu.copy(), hu.copy(), hu.copy(), hu.copy(), hu.copy(), hu.copy()
+    gram_weight = np.zeros(n)                 # GᵀG = βᵀ diag(.) β + β̇ᵀ diag(w2 |b|²) β̇ (+ A3)
+    gtg = np.zeros((k, k))
     if "A1" in rows:                                                    # Eq. 12
         w1 = np.broadcast_to(np.asarray(problem.w1, dtype=np.float64), (n,))
-        s1 = np.sqrt(w1)
         r1 = sol.residual[rows["A1"]].reshape(n, 2)
         hu += w1[:, None] * jb
-        du += s1[:, None] * _rjt_t(cs, sn, r1)
-        p1 += w1[:, None] * jrb
-        gtg += _gram(w1 * bb, beta)
+        du += np.sqrt(w1)[:, None] * _rjt_t(cs, sn, r1)
+        p1 = w1[:, None] * jrb
+        gram_weight += w1 * bb
     if "A2" in rows:                                                    # Eq. 13
         w2 = np.broadcast_to(np.asarray(problem.w2, dtype=np.float64), (n,))
         s2 = np.sqrt(w2)
         q = rate_rad_s
         r2 = sol.residual[rows["A2"]].reshape(n, 2)
         hu += (w2 * q * q)[:, None] * jb
-        hv += (w2 * q)[:, None] * b
+        hv = (w2 * q)[:, None] * b
         rt_r2 = np.column_stack([cs * r2[:, 0] + sn * r2[:, 1], cs * r2[:, 1] - sn * r2[:, 0]])  # Rᵀ r
         du -= (s2 * q)[:, None] * rt_r2
-        dv += s2[:, None] * _rjt_t(cs, sn, r2)
-        p2 += w2[:, None] * jrb
-        p3 -= (w2 * q)[:, None] * rb
-        gtg += _gram(w2 * bb, dbeta) + _gram(w2 * q * q * bb, beta)
-    xp = (problem.basis.T @ outer2(p1, beta).reshape(n, -1)                # (N_x, 2k): sparse Bᵀ, Ḃᵀ
-          + problem.dbasis.T @ outer2(p2, dbeta, p3, beta).reshape(n, -1)).reshape(-1, 2, beta.shape[1])
-    rhs_b = outer2(hu + du, beta, hv + dv, dbeta)                       # b-rows of H + D
+        dv = s2[:, None] * _rjt_t(cs, sn, r2)
+        p2 = w2[:, None] * jrb
+        p3 = -(w2 * q)[:, None] * rb
+        gram_weight += w2 * q * q * bb
+        gtg += _gram(w2 * bb, dbeta)
+    gtg += _gram(gram_weight, beta)
+    # the solve's right-hand side H + D, written in place: b-rows, then P-rows (sparse Bᵀ, Ḃᵀ)
+    nb = 2 * n
+    rhs = np.empty((nb + 2 * problem.n_ctrl, k))
+    rhs_b = rhs[:nb].reshape(n, 2, k)
+    np.multiply((hu + du)[:, :, None], beta[:, None, :], out=rhs_b)
+    rhs_b += (hv + dv)[:, :, None] * dbeta[:, None, :]
+    xp = rhs[nb:].reshape(-1, 2 * k)
+    xp[...] = problem.basis.T @ (p1[:, :, None] * beta[:, None, :]).reshape(n, 2 * k)
+    xp += problem.dbasis.T @ (p2[:, :, None] * dbeta[:, None, :]
+                              + p3[:, :, None] * beta[:, None, :]).reshape(n, 2 * k)
     a3 = "A3" in rows and ddisp is not None
     if a3:                                                              # Eq. 14
         w3 = np.broadcast_to(np.asarray(problem.w3, dtype=np.float64), (n - 1,))
         w3d = w3[:, None, None] * ddisp
         rhs_b[1:] -= w3d                # Aᵀ of G_A3 = −s3 ∂d̂: −w3 ∂d̂ at b_i, +w3 ∂d̂ at b_{i−1}
         rhs_b[:-1] += w3d
-        flat3 = ddisp.reshape(-1, ddisp.shape[2])
+        flat3 = ddisp.reshape(-1, k)
         gtg += w3d.reshape(flat3.shape).T @ flat3
-    z = sol.solve_normal(np.concatenate([rhs_b.reshape(2 * n, -1), xp.reshape(-1, xp.shape[2])]))
-    zb = z[: 2 * n].reshape(n, 2, -1)
-    # Hᵀz and Dᵀz from the per-sounding vectors: Σ_i β_i (hu_i · z_i) + β̇_i (hv_i · z_i), ...
-    hz = beta.T @ np.einsum("ie,iej->ij", hu, zb) + dbeta.T @ np.einsum("ie,iej->ij", hv, zb)
-    hz += xp.reshape(-1, xp.shape[2]).T @ z[2 * n:]
+    z = sol.solve_normal(rhs)
+    zb = z[:nb].reshape(n, 2, -1)
+    # (D − H)ᵀz from the per-sounding vectors: Σ_i β_i ((du − hu)_i · z_i) + β̇_i ((dv − hv)_i · z_i),
+    # less the P-rows' and A3's parts of H
+    dh = beta.T @ np.einsum("ie,iej->ij", du - hu, zb) + dbeta.T @ np.einsum("ie,iej->ij", dv - hv, zb)
+    dh -= rhs[nb:].T @ z[nb:]
     if a3:
-        hz += w3d.reshape(-1, w3d.shape[2]).T @ (zb[:-1] - zb[1:]).reshape(-1, zb.shape[2])
-    dz = beta.T @ np.einsum("ie,iej->ij", du, zb) + dbeta.T @ np.einsum("ie,iej->ij", dv, zb)
-    jtj = gtg - hz + dz.T          # GᵀG − HᵀZ + ZᵀD
-    return 0.5 * (jtj + jtj.T), gtr
+        dh -= w3d.reshape(-1, k).T @ (zb[:-1] - zb[1:]).reshape(-1, k)
+    return gtg + 0.5 * (dh + dh.T), gtr
 
 
 def _gtr(problem: InnerProblem, sol: InnerSolution, rb: np.ndarray, jrb: np.ndarray,

@@ -361,27 +361,28 @@ class Eq10Jacobian:
         m, sel = obs.t_ping_s.size, obs.sel
         s = sp.csr_array(integrator)
         s.sort_indices()
-        rows_s = np.repeat(np.arange(s.shape[0]), np.diff(s.indptr))
         n1 = s.shape[0]
-        per_row, cols, coef, src = [], [], [], []
+        count = np.diff(s.indptr)                           # entries of S in each row i
+        # row 2i + e of K: S's row i at columns c (V index e m + c), then at columns m + c
+        # (V index 2m + e m + c), then −Δ: −1 at sel[i+1] and +1 at sel[i] (V index 2m + e m + sel)
+        self.indptr = np.concatenate([[0], np.cumsum(np.repeat(2 * count + 2, 2))]).astype(np.int32)
+        nnz = int(self.indptr[-1])
+        self.indices = np.empty(nnz, dtype=np.int32)
+        self.coef = np.empty(nnz)
+        self.src = np.empty(nnz, dtype=np.int64)
+        s_row = np.repeat(np.arange(n1), count)             # the row of each entry of S
+        within = np.arange(s.indices.size) - s.indptr[s_row]
         for e in (0, 1):
-            # S (a_e ⊙ B): columns c, V index e m + c; S ((JRg)_e ⊙ Ḃ): columns m + c, V 2m + e m + c;
-            # −Δ ((JRg)_e ⊙ B): −1 at sel[i+1], +1 at sel[i], V 2m + e m + sel
-            parts = [(rows_s, s.indices, s.data, e * m + s.indices),
-                     (rows_s, m + s.indices, s.data, 2 * m + e * m + s.indices),
-                     (np.arange(n1), sel[1:], -np.ones(n1), 2 * m + e * m + sel[1:]),
-                     (np.arange(n1), sel[:-1], np.ones(n1), 2 * m + e * m + sel[:-1])]
-            for r, c, v, v_index in parts:
-                per_row.append(2 * r + e)
-                cols.append(c)
-                coef.append(v)
-                src.append(v_index)
-        row = np.concatenate(per_row)
-        order = np.argsort(row, kind="stable")
-        self.indices = np.concatenate(cols)[order].astype(np.int32)
-        self.coef = np.concatenate(coef)[order]
-        self.src = np.concatenate(src)[order]
-        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=2 * n1))]).astype(np.int32)
+            start = self.indptr[2 * np.arange(n1) + e]      # where row 2i + e begins
+            left = start[s_row] + within
+            right = left + count[s_row]
+            lever = start + 2 * count
+            for dest, col, value, v_index in (
+                    (left, s.indices, s.data, e * m + s.indices),
+                    (right, m + s.indices, s.data, 2 * m + e * m + s.indices),
+                    (lever, sel[1:], -1.0, 2 * m + e * m + sel[1:]),
+                    (lever + 1, sel[:-1], 1.0, 2 * m + e * m + sel[:-1])):
+                self.indices[dest], self.coef[dest], self.src[dest] = col, value, v_index
         self.shape = (2 * n1, 2 * m)
         self.stacked = np.ascontiguousarray(np.vstack([basis_ping, dbasis_ping]))   # Z
 

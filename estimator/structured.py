@@ -108,6 +108,17 @@ def _lower_to_upper_band(lower: np.ndarray) -> np.ndarray:
     return buf[: m * (u + 1)].reshape(m, u + 1).T
 
 
+def _band_abs_colsum(lower: np.ndarray) -> np.ndarray:
+    """Column sums of |M| for the symmetric M held in LAPACK lower band storage (u + 1, m):
+    column j holds M[j + k, j] = lower[k, j] below the diagonal and, by symmetry, M[j − k, j] =
+    lower[k, j − k] above it."""
+    a = np.abs(lower)
+    col = a.sum(axis=0)
+    for k in range(1, a.shape[0]):
+        col[k:] += a[k, :-k]
+    return col
+
+
 class Structure:
     """Everything about the inner problem that does not depend on the heading (built once)."""
 
@@ -190,20 +201,9 @@ class Structure:
         self._m_coo = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
         self._ms_coo = (np.concatenate(rows_s), np.concatenate(cols_s), np.concatenate(vals_s)) \
             if self.kronecker else None
-        self._m_const = None
-        self.abs_colsum_b = self.m_const_diag = None   # for the condition estimate, on first use
         self.d = np.kron(gram, np.eye(2))                         # D, internal (c, e) order
         self.rhs_p = rhs_p.ravel()
         self._order(problem)
-
-    @property
-    def m_const(self) -> sp.csr_array:
-        """The heading-free b–b block of N (A1, A3, A4; 2n × 2n, original order), built on request."""
-        if self._m_const is None:
-            row, col, val = self._m_coo
-            self._m_const = sp.csr_array((val, (row, col)), shape=(2 * self.n, 2 * self.n))
-            self._m_const.sum_duplicates()
-        return self._m_const
 
     def _order(self, problem) -> None:
         """Reverse Cuthill–McKee ordering of the soundings and the banded template of M."""
@@ -375,7 +375,7 @@ class Heading:
         ab = st.ab_const.copy()
         if st.has_a2:
             ab[0] += np.repeat(st.w2 * self.rate**2, 2)[st.perm]                # w2 ψ̇² I (Eq. 13)
-        self.m_diag_extra = ab[0] - st.ab_const[0]
+        self.m_band = ab                                         # M, lower band storage, RCM order
         try:
             self.chol = cholesky_banded(ab, lower=True, check_finite=False)
         except LinAlgError as exc:
@@ -554,13 +554,9 @@ class Heading:
     def normal_abs_colsum(self) -> np.ndarray:
         """Column sums of |AᵀWA| over A1..A4 plus those of A5ᵀA5 (as ``inner.condition_estimate``)."""
         st = self.st
-        if st.abs_colsum_b is None:                  # heading-free: |M_const| column sums, diagonal
-            st.abs_colsum_b = np.asarray(abs(st.m_const).sum(axis=0)).ravel()
-            st.m_const_diag = st.m_const.diagonal()
-        base = st.m_const_diag
-        col_b = st.abs_colsum_b + np.abs(base + self.m_diag_extra[st.iperm]) - np.abs(base)
         ac = np.abs(self._coupling_t()[self.a5:])               # |C|ᵀ, RCM order: (2 N_x, 2n)
-        col_b[st.perm] += ac.sum(axis=0)
+        col_b = np.empty(2 * st.n)
+        col_b[st.perm] = _band_abs_colsum(self.m_band) + ac.sum(axis=0)
         col_p = ac.sum(axis=1) + np.abs(st.d).sum(axis=0)
         col = np.concatenate([col_b, col_p])
         if st.has_a5:
@@ -602,7 +598,7 @@ class KroneckerHeading(Heading):
         ab = st.ab_const_s.copy()
         extra = st.w2 * self.rate**2 if st.has_a2 else np.zeros(st.n)          # w2 ψ̇² (Eq. 13)
         ab[0] += extra[st.order]
-        self.m_diag_extra = np.repeat(extra, 2)[st.perm]
+        self.m_band_s = ab                                       # M_s, lower band storage, RCM order
         try:
             self.chol_s = cholesky_banded(ab, lower=True, check_finite=False)
         except LinAlgError as exc:
@@ -723,15 +719,11 @@ class KroneckerHeading(Heading):
         """As :meth:`Heading.normal_abs_colsum`: row (i, a) of |C| sums to Σ_c |p_ic| + |q_ic|, as
         does column (c, e) over i."""
         st = self.st
-        if st.abs_colsum_b is None:
-            st.abs_colsum_b = np.asarray(abs(st.m_const).sum(axis=0)).ravel()
-            st.m_const_diag = st.m_const.diagonal()
-        base = st.m_const_diag
-        col_b = st.abs_colsum_b + np.abs(base + self.m_diag_extra[st.iperm]) - np.abs(base)
         h, nc = self.a5 // 2, st.nc
         pq = np.abs(self._coupling_s()[h:])
         s_pq = pq[:nc] + pq[nc:]                                 # (N_x, n), RCM order
-        col_b[st.perm] += np.repeat(s_pq.sum(axis=0), 2)
+        col_b = np.empty(2 * st.n)                               # |M| = |M_s| ⊗ I₂
+        col_b[st.perm] = np.repeat(_band_abs_colsum(self.m_band_s) + s_pq.sum(axis=0), 2)
         col_p = np.repeat(s_pq.sum(axis=1), 2) + np.abs(st.d).sum(axis=0)
         col = np.concatenate([col_b, col_p])
         if st.has_a5:
