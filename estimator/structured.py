@@ -31,11 +31,10 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from numpy.lib.stride_tricks import as_strided
 from scipy.linalg import LinAlgError, cho_factor, cho_solve, cholesky_banded
-from scipy.linalg.lapack import dtbtrs
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
+from estimator import banded
 from estimator.errors import EstimatorError
 
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -93,21 +92,6 @@ def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (b.T @ a.T).T
 
 
-def _lower_to_upper_band(lower: np.ndarray) -> np.ndarray:
-    """LAPACK lower band storage of L (u + 1, m) → upper band storage of Lᵀ (Fortran order), so that
-    the back substitution Lᵀ x = v runs as an untransposed ``tbtrs`` (≈ 2× faster than trans="T").
-
-    Lᵀ[j, j + k] = L[j + k, j] = lower[k, j] goes to upper[u − k, j + k], i.e. to the flat
-    Fortran offset j (u + 1) + k u + u: for each k a stride-(u + 1) run, written as one strided
-    view of a buffer padded by u + 1 columns (the entries with j + k ≥ m land in the padding)."""
-    u, m = lower.shape[0] - 1, lower.shape[1]
-    item = np.dtype(np.float64).itemsize
-    buf = np.zeros((m + u + 1) * (u + 1))
-    view = as_strided(buf[u:], shape=(u + 1, m), strides=(u * item, (u + 1) * item))
-    view[...] = lower
-    return buf[: m * (u + 1)].reshape(m, u + 1).T
-
-
 def _band_abs_colsum(lower: np.ndarray) -> np.ndarray:
     """Column sums of |M| for the symmetric M held in LAPACK lower band storage (u + 1, m):
     column j holds M[j + k, j] = lower[k, j] below the diagonal and, by symmetry, M[j − k, j] =
@@ -117,6 +101,21 @@ def _band_abs_colsum(lower: np.ndarray) -> np.ndarray:
     for k in range(1, a.shape[0]):
         col[k:] += a[k, :-k]
     return col
+
+
+def _rotated_coupling(st: Structure, cos: np.ndarray, sin: np.ndarray, rate: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """p = w1 B cos ψ − w2 ψ̇ Ḃ sin ψ and q = w1 B sin ψ + w2 ψ̇ Ḃ cos ψ (n, N_x), RCM sounding order:
+    the entries of the b–P coupling C = Rᵀ w1 B + (R J)ᵀ w2 ψ̇ Ḃ (Eqs. 12, 13)."""
+    o = st.order
+    c_o, s_o = cos[o][:, None], sin[o][:, None]
+    p = st.w1_basis_o * c_o
+    q = st.w1_basis_o * s_o
+    if st.has_a2:
+        wdb = st.w2_dbasis_o * rate[o][:, None]                 # w2 ψ̇ Ḃ
+        p -= wdb * s_o
+        q += wdb * c_o
+    return p, q
 
 
 class Structure:
@@ -253,10 +252,10 @@ class Structure:
             self.ab_const_s = np.bincount(off * n + pc_low, weights=val[low],
                                           minlength=(us + 1) * n).reshape(us + 1, n)
             self._expand = _expansion(self.nc, self.has_a5)
-        # the b–P coupling's heading-free factors in RCM sounding order, transposed (N_x, n)
-        self.w1_basis_t = np.ascontiguousarray((self.w1[:, None] * self.basis)[order].T)
+        # the b–P coupling's heading-free factors in RCM sounding order (n, N_x)
+        self.w1_basis_o = (self.w1[:, None] * self.basis)[order]
         if self.has_a2:
-            self.w2_dbasis_t = np.ascontiguousarray((self.w2[:, None] * self.dbasis)[order].T)
+            self.w2_dbasis_o = (self.w2[:, None] * self.dbasis)[order]
 
     # -- the whitened operator A (Eqs. 12–16), matrix-free ------------------------------------------
 
@@ -364,9 +363,8 @@ class Heading:
     """N = AᵀWA under one heading, factored: banded Cholesky of M (RCM order), Woodbury for A5,
     dense Cholesky of the Schur complement of P (Eq. 17). Also holds Aᵀ W y and R(ψ_i), ψ̇_i.
 
-    The tall array ``fw`` = L⁻¹[U, C] (RCM order; ``v`` and ``w`` are its column blocks) is kept
-    in Fortran order: that is what LAPACK's banded substitutions read and write, and BLAS
-    multiplies it without copies.
+    The tall array ``fw`` = L⁻¹[U, C] (RCM order; ``v`` and ``w`` are its column blocks) is
+    row-major, as the banded substitutions (:mod:`estimator.banded`) read and write it.
     """
 
     def __init__(self, st: Structure, psi_rad: np.ndarray, rate_rad_s: np.ndarray,
@@ -380,12 +378,11 @@ class Heading:
             self.chol = cholesky_banded(ab, lower=True, check_finite=False)
         except LinAlgError as exc:
             raise NotBanded(f"banded Cholesky failed ({exc})") from exc
-        self._chol_upper = _lower_to_upper_band(self.chol)
         # With M = L Lᵀ and V = L⁻¹U, (M + UUᵀ)⁻¹ = L⁻ᵀ Q L⁻¹ with Q = I − V K Vᵀ, K = (I + VᵀV)⁻¹
         # (Woodbury). With W = L⁻¹C the Schur complement of P is S = D − Wᵀ Q W
         # = D − WᵀW + (VᵀW)ᵀ K (VᵀW): one forward substitution of all columns F = [V, W] of
         # L⁻¹ [U, C] and one Gram FᵀF; Q W itself is never needed (see :meth:`solve`).
-        self.fw = self._fwd_permuted(self._coupling_t().T)       # L⁻¹ [U, C], RCM order
+        self.fw = banded.forward(self.chol, self._coupling(), overwrite=True)   # L⁻¹ [U, C], RCM order
         self.a5 = a5 = 2 if st.has_a5 else 0
         self.v = self.fw[:, :a5] if a5 else None
         self.w = self.fw[:, a5:]                                 # L⁻¹ C
@@ -425,65 +422,46 @@ class Heading:
             rhs_b[:-1] -= wd
         self.rhs = np.concatenate([rhs_b.ravel(), st.rhs_p])
 
-    def _coupling_t(self) -> np.ndarray:
-        """[U, C]ᵀ in the RCM sounding order q (sounding i = order[q]), shape (2 + 2 N_x, 2n).
+    def _coupling(self) -> np.ndarray:
+        """[U, C] in the RCM sounding order q (sounding i = order[q]), shape (2n, 2 + 2 N_x).
 
         C[i, a, c, e] = w1 B_ic R_ea + w2 ψ̇ Ḃ_ic (RJ)_ea (Eqs. 12, 13), R = [[c, −s], [s, c]],
-        RJ = [[−s, −c], [c, −s]], stored at [2 + 2c + e, 2q + a]; U (A5 as U Uᵀ, Eq. 16) in the first
-        two rows when A5 is present. Its transpose is the Fortran-ordered right-hand side of one
-        banded forward substitution.
+        RJ = [[−s, −c], [c, −s]], stored at [2q + a, 2 + 2c + e]; U (A5 as U Uᵀ, Eq. 16) in the first
+        two columns when A5 is present.
         """
         st = self.st
         n, nc = st.n, st.nc
         a5 = 2 if st.has_a5 else 0
-        ut_ct = np.zeros((a5 + 2 * nc, n, 2))
+        out = np.empty((n, 2, a5 + 2 * nc))
         if a5:
-            ut_ct[0, :, 0] = ut_ct[1, :, 1] = st.sw5
-        ct = ut_ct[a5:].reshape(nc, 2, n, 2)
-        o = st.order
-        c_o, s_o = self.cos[o], self.sin[o]
-        wb = st.w1_basis_t                                       # (N_x, n): w1 B, RCM order
-        ct[:, 0, :, 0] = wb * c_o                                # R[0, 0] = c
-        ct[:, 0, :, 1] = wb * -s_o                               # R[0, 1] = −s
-        ct[:, 1, :, 0] = wb * s_o                                # R[1, 0] = s
-        ct[:, 1, :, 1] = wb * c_o                                # R[1, 1] = c
-        if st.has_a2:
-            wdb = st.w2_dbasis_t * self.rate[o][None, :]        # w2 ψ̇ Ḃ, RCM order
-            ct[:, 0, :, 0] -= wdb * s_o                          # RJ[0, 0] = −s
-            ct[:, 0, :, 1] -= wdb * c_o                          # RJ[0, 1] = −c
-            ct[:, 1, :, 0] += wdb * c_o                          # RJ[1, 0] = c
-            ct[:, 1, :, 1] -= wdb * s_o                          # RJ[1, 1] = −s
-        return ut_ct.reshape(a5 + 2 * nc, 2 * n)
+            out[:, :, :2] = 0.0
+            out[:, 0, 0] = out[:, 1, 1] = st.sw5
+        # with p = w1 B cos − w2 ψ̇ Ḃ sin and q = w1 B sin + w2 ψ̇ Ḃ cos (RCM order, (n, N_x)):
+        # C[i, 0, c, 0] = C[i, 1, c, 1] = p, C[i, 0, c, 1] = q, C[i, 1, c, 0] = −q
+        p, q = _rotated_coupling(st, self.cos, self.sin, self.rate)
+        out[:, 0, a5::2] = p
+        out[:, 1, a5 + 1::2] = p
+        out[:, 0, a5 + 1::2] = q
+        np.negative(q, out=out[:, 1, a5::2])
+        return out.reshape(2 * n, -1)
 
     @property
     def c(self) -> np.ndarray:
         """The b–P block C of N (2n, 2 N_x), original order (rebuilt on request)."""
         n = self.st.n
         a5 = 2 if self.st.has_a5 else 0
-        ct = self._coupling_t()[a5:].reshape(-1, n, 2)
-        out = np.empty((n, 2, ct.shape[0]))
-        out[self.st.order] = ct.transpose(1, 2, 0)
+        out = np.empty((n, 2, 2 * self.st.nc))
+        out[self.st.order] = self._coupling()[:, a5:].reshape(n, 2, -1)
         return out.reshape(2 * n, -1)
 
-    def _fwd_permuted(self, v: np.ndarray) -> np.ndarray:
-        """L⁻¹ v for v already in the RCM order (a Fortran-ordered copy is made if needed)."""
-        x, info = dtbtrs(self.chol, np.asfortranarray(v), uplo="L", trans="N", overwrite_b=1)
-        if info != 0:
-            raise EstimatorError(f"inner least squares: banded triangular solve failed (info {info})")
-        return x
-
     def _fwd(self, v: np.ndarray) -> np.ndarray:
-        """L⁻¹ v[perm] (v in the original order, result in the RCM order, Fortran-ordered)."""
-        v = np.asarray(v)
-        buf = np.empty(v.shape, order="F")
-        np.take(v, self.st.perm, axis=0, out=buf)
-        return self._fwd_permuted(buf)
+        """L⁻¹ v[perm] (v in the original order, result in the RCM order, row-major)."""
+        return banded.forward(self.chol, np.take(np.asarray(v, dtype=np.float64), self.st.perm, axis=0),
+                              overwrite=True)
 
     def _bwd(self, v: np.ndarray) -> np.ndarray:
         """L⁻ᵀ v (v in the RCM order, result in the original order)."""
-        x, info = dtbtrs(self._chol_upper, np.asfortranarray(v), uplo="U", trans="N", overwrite_b=1)
-        if info != 0:
-            raise EstimatorError(f"inner least squares: banded triangular solve failed (info {info})")
+        x = banded.backward(self.chol, v)
         out = np.empty(x.shape)
         out[self.st.perm] = x
         return out
@@ -554,10 +532,10 @@ class Heading:
     def normal_abs_colsum(self) -> np.ndarray:
         """Column sums of |AᵀWA| over A1..A4 plus those of A5ᵀA5 (as ``inner.condition_estimate``)."""
         st = self.st
-        ac = np.abs(self._coupling_t()[self.a5:])               # |C|ᵀ, RCM order: (2 N_x, 2n)
+        ac = np.abs(self._coupling()[:, self.a5:])              # |C|, RCM order: (2n, 2 N_x)
         col_b = np.empty(2 * st.n)
-        col_b[st.perm] = _band_abs_colsum(self.m_band) + ac.sum(axis=0)
-        col_p = ac.sum(axis=1) + np.abs(st.d).sum(axis=0)
+        col_b[st.perm] = _band_abs_colsum(self.m_band) + ac.sum(axis=1)
+        col_p = ac.sum(axis=0) + np.abs(st.d).sum(axis=0)
         col = np.concatenate([col_b, col_p])
         if st.has_a5:
             col[: 2 * st.n] += st.sw5**2 * st.n
@@ -585,10 +563,11 @@ def _expansion(nc: int, has_a5: bool) -> np.ndarray:
 
 class KroneckerHeading(Heading):
     """:class:`Heading` for M = M_s ⊗ I₂ (no pairs, or isotropic pair weights): the banded Cholesky
-    L_s of the n × n M_s, and F_s = L_s⁻¹ [u, p, q] (n, 1 + 2 N_x; RCM order, Fortran order) in
+    L_s of the n × n M_s, and F_s = L_s⁻¹ [u, p, q] (n, 1 + 2 N_x; RCM order, row-major) in
     place of F = L⁻¹ [U, C] (2n, 2 + 2 N_x): F = F_s E[a] per component (:func:`_expansion`),
     p_c = w1 B_c cos ψ − w2 ψ̇ Ḃ_c sin ψ and q_c = w1 B_c sin ψ + w2 ψ̇ Ḃ_c cos ψ (Eqs. 12, 13).
-    The b unknowns (2n, k) enter the substitutions as (n, 2k): north columns, then east.
+    The b unknowns (2n, k) enter the substitutions as (n, 2k) (their own memory: north columns,
+    then east).
     The full-size ``chol``, ``fw``, ``v`` and ``w`` are built on request (for the uncertainty).
     """
 
@@ -603,75 +582,50 @@ class KroneckerHeading(Heading):
             self.chol_s = cholesky_banded(ab, lower=True, check_finite=False)
         except LinAlgError as exc:
             raise NotBanded(f"banded Cholesky failed ({exc})") from exc
-        self._chol_s_upper = _lower_to_upper_band(self.chol_s)
         self.a5 = 2 if st.has_a5 else 0
-        self.fs = self._solve_s(self.chol_s, self._coupling_s().T)     # F_s, RCM order
+        self.fs = banded.forward(self.chol_s, self._coupling_s(), overwrite=True)   # F_s, RCM order
         gs = _tmm(self.fs, self.fs)
         e = st._expand
         self._eliminate(e[0].T @ gs @ e[0] + e[1].T @ gs @ e[1])       # FᵀF = Σ_a E[a]ᵀ F_sᵀF_s E[a]
         self._fw = None
 
     def _coupling_s(self) -> np.ndarray:
-        """[u, p_1..p_Nx, q_1..q_Nx]ᵀ (1 + 2 N_x, n) in the RCM sounding order (u only with A5)."""
+        """[u, p_1..p_Nx, q_1..q_Nx] (n, 1 + 2 N_x) in the RCM sounding order (u only with A5)."""
         st = self.st
         n, nc = st.n, st.nc
         h = 1 if st.has_a5 else 0
-        out = np.empty((h + 2 * nc, n))
+        out = np.empty((n, h + 2 * nc))
         if h:
-            out[0] = st.sw5
-        o = st.order
-        c_o, s_o = self.cos[o], self.sin[o]
-        wb = st.w1_basis_t                                       # (N_x, n): w1 B, RCM order
-        p, q = out[h:h + nc], out[h + nc:]
-        np.multiply(wb, c_o, out=p)
-        np.multiply(wb, s_o, out=q)
-        if st.has_a2:
-            wdb = st.w2_dbasis_t * self.rate[o][None, :]        # w2 ψ̇ Ḃ, RCM order
-            p -= wdb * s_o
-            q += wdb * c_o
+            out[:, 0] = st.sw5
+        out[:, h:h + nc], out[:, h + nc:] = _rotated_coupling(st, self.cos, self.sin, self.rate)
         return out
 
-    @staticmethod
-    def _solve_s(band: np.ndarray, v: np.ndarray, uplo: str = "L") -> np.ndarray:
-        x, info = dtbtrs(band, np.asfortranarray(v), uplo=uplo, trans="N", overwrite_b=1)
-        if info != 0:
-            raise EstimatorError(f"inner least squares: banded triangular solve failed (info {info})")
-        return x
-
     def _to_s(self, v: np.ndarray) -> np.ndarray:
-        """b-rows (2n, k), original order → (n, 2k) in the RCM order (north columns, then east)."""
+        """b-rows (2n, k), original order → (n, 2k) in the RCM order: the same memory as (n, 2, k),
+        column a k + j holding component a of column j."""
         n = self.st.n
-        k = v.shape[1]
-        buf = np.empty((n, 2 * k), order="F")
-        v3 = v.reshape(n, 2, k)
-        np.take(v3[:, 0], self.st.order, axis=0, out=buf[:, :k])
-        np.take(v3[:, 1], self.st.order, axis=0, out=buf[:, k:])
-        return buf
+        return np.take(np.asarray(v, dtype=np.float64).reshape(n, -1), self.st.order, axis=0)
 
     def _from_s(self, x: np.ndarray, permuted: bool) -> np.ndarray:
         """(n, 2k) in the RCM order → b-rows (2n, k), in the RCM order or (``permuted``=False) not."""
-        n, k = self.st.n, x.shape[1] // 2
-        out = np.empty((n, 2, k))
+        n = self.st.n
         if permuted:
-            out[:, 0], out[:, 1] = x[:, :k], x[:, k:]
-        else:
-            out[self.st.order, 0], out[self.st.order, 1] = x[:, :k], x[:, k:]
-        return out.reshape(2 * n, k)
+            return x.reshape(2 * n, -1)
+        out = np.empty(x.shape)
+        out[self.st.order] = x
+        return out.reshape(2 * n, -1)
 
     def _fwd(self, v: np.ndarray) -> np.ndarray:
         """L⁻¹ v[perm] (v (2n, k) in the original order; result in the RCM order)."""
         v = np.asarray(v, dtype=np.float64)
-        return self._from_s(self._solve_s(self.chol_s, self._to_s(v.reshape(v.shape[0], -1))), True)
+        x = self._to_s(v.reshape(v.shape[0], -1))
+        return self._from_s(banded.forward(self.chol_s, x, overwrite=True), True)
 
     def _bwd(self, v: np.ndarray) -> np.ndarray:
         """L⁻ᵀ v (v (2n, k) in the RCM order, result in the original order)."""
         n = self.st.n
-        v = np.asarray(v, dtype=np.float64).reshape(2 * n, -1)
-        k = v.shape[1]
-        v3 = v.reshape(n, 2, k)
-        buf = np.empty((n, 2 * k), order="F")
-        buf[:, :k], buf[:, k:] = v3[:, 0], v3[:, 1]
-        return self._from_s(self._solve_s(self._chol_s_upper, buf, "U"), False)
+        x = np.array(np.asarray(v, dtype=np.float64).reshape(n, -1), order="C")
+        return self._from_s(banded.backward(self.chol_s, x, overwrite=True), False)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """N⁻¹ rhs as :meth:`Heading.solve`, with the substitutions on n rows and 2k columns."""
@@ -680,12 +634,12 @@ class KroneckerHeading(Heading):
         rhs = rhs.reshape(rhs.shape[0], -1)
         n = self.st.n
         k = rhs.shape[1]
-        t = self._solve_s(self.chol_s, self._to_s(rhs[:2 * n]))          # L⁻¹ r_b, (n, 2k)
+        t = banded.forward(self.chol_s, self._to_s(rhs[:2 * n]), overwrite=True)   # L⁻¹ r_b, (n, 2k)
         gt = _tmm(self.fs, t)                                            # F_sᵀ t, (1 + 2N_x, 2k)
         e = self.st._expand
         y, x_p = self._small_solve(e[0].T @ gt[:, :k] + e[1].T @ gt[:, k:], rhs[2 * n:])
         t -= _mm(self.fs, np.concatenate([e[0] @ y, e[1] @ y], axis=1))  # t − F y
-        x_b = self._from_s(self._solve_s(self._chol_s_upper, t, "U"), False)
+        x_b = self._from_s(banded.backward(self.chol_s, t, overwrite=True), False)
         out = np.concatenate([x_b, x_p], axis=0)
         return out[:, 0] if vec else out
 
@@ -699,12 +653,12 @@ class KroneckerHeading(Heading):
 
     @property
     def fw(self) -> np.ndarray:
-        """F = L⁻¹ [U, C] (2n, 2 + 2 N_x), RCM order, Fortran order (built on request)."""
+        """F = L⁻¹ [U, C] (2n, 2 + 2 N_x), RCM order (built on request)."""
         if self._fw is None:
             e = self.st._expand
             full = np.empty((self.st.n, 2, e.shape[2]))
             full[:, 0], full[:, 1] = self.fs @ e[0], self.fs @ e[1]
-            self._fw = np.asfortranarray(full.reshape(2 * self.st.n, -1))
+            self._fw = full.reshape(2 * self.st.n, -1)
         return self._fw
 
     @property
@@ -720,11 +674,11 @@ class KroneckerHeading(Heading):
         does column (c, e) over i."""
         st = self.st
         h, nc = self.a5 // 2, st.nc
-        pq = np.abs(self._coupling_s()[h:])
-        s_pq = pq[:nc] + pq[nc:]                                 # (N_x, n), RCM order
+        pq = np.abs(self._coupling_s()[:, h:])
+        s_pq = pq[:, :nc] + pq[:, nc:]                           # (n, N_x), RCM order
         col_b = np.empty(2 * st.n)                               # |M| = |M_s| ⊗ I₂
-        col_b[st.perm] = np.repeat(_band_abs_colsum(self.m_band_s) + s_pq.sum(axis=0), 2)
-        col_p = np.repeat(s_pq.sum(axis=1), 2) + np.abs(st.d).sum(axis=0)
+        col_b[st.perm] = np.repeat(_band_abs_colsum(self.m_band_s) + s_pq.sum(axis=1), 2)
+        col_p = np.repeat(s_pq.sum(axis=0), 2) + np.abs(st.d).sum(axis=0)
         col = np.concatenate([col_b, col_p])
         if st.has_a5:
             col[: 2 * st.n] += st.sw5**2 * st.n

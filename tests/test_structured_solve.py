@@ -165,24 +165,6 @@ def test_anisotropic_pairs_take_the_general_heading():
     assert not st_.kronecker and type(st_.factor(*_heading(C0))) is structured.Heading
 
 
-@given(u=st.integers(0, 12), m=st.integers(1, 40), seed=st.integers(0, 2**31 - 1))
-def test_lower_to_upper_band_storage(u, m, seed):
-    # the strided conversion against the dense matrix it stores: Lᵀ in LAPACK upper band storage
-    u = min(u, m - 1)
-    lower = np.asfortranarray(np.random.default_rng(seed).normal(size=(u + 1, m)))
-    dense = np.zeros((m, m))
-    for k in range(u + 1):
-        dense[np.arange(k, m), np.arange(m - k)] = lower[k, : m - k]      # L[j + k, j]
-    upper = structured._lower_to_upper_band(lower)
-    assert upper.flags.f_contiguous and upper.shape == (u + 1, m)
-    rebuilt = np.zeros((m, m))
-    for k in range(u + 1):                                                 # U[j, j + k] at [u − k, j + k]
-        rebuilt[np.arange(m - k), np.arange(k, m)] = upper[u - k, k:]
-    np.testing.assert_array_equal(rebuilt, dense.T)
-    for k in range(u + 1):                                                 # the unused corner stays 0
-        assert np.all(upper[u - k, :k] == 0)
-
-
 def test_varpro_reaches_the_minimum_scipy_least_squares_finds():
     # our LM on the VP normal equations against MINPACK's LM (scipy) on the explicit Jacobian,
     # from the same start on the same search: the same minimum, in fewer inner factorisations

@@ -1,0 +1,96 @@
+"""Triangular solves with a banded Cholesky factor, many right-hand sides at once (compiled).
+
+``lower`` is L in LAPACK lower band storage (u + 1, m): L[j + k, j] = lower[k, j], as
+``scipy.linalg.cholesky_banded(..., lower=True)`` returns it. :func:`forward` solves L x = b and
+:func:`backward` Lᵀ x = b, for b of shape (m,) or (m, k).
+
+LAPACK's banded substitution (``tbtrs``) treats one right-hand side at a time and pays a BLAS call
+per row for each (≈ 12 ns per row and column whatever the bandwidth). The inner solves of the fit
+have 8–16 of them (the b–P coupling L⁻¹[U, C], the heading Jacobian's normal equations), so here a
+row of L is applied to all columns of a row-major b at once: at n = 11 400 soundings (m = 22 800,
+u = 9) 16 columns take ≈ 1.2 ms against ≈ 3 ms, and on the Kronecker form (m = 11 400, u = 2)
+≈ 0.2 ms against ≈ 1.3 ms (``benchmarks/fit_scaling.py`` times the whole fit). One column runs
+the same loop without the inner one, as fast as ``tbtrs``. The arithmetic is LAPACK's
+(subtract the known terms, divide by the diagonal) in another order of the sums: the results agree
+to rounding.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def _forward_rows(lower, b):  # pragma: no cover - compiled
+    u = lower.shape[0] - 1
+    m, k = b.shape
+    for i in range(m):
+        for j in range(max(0, i - u), i):
+            lij = lower[i - j, j]
+            for c in range(k):
+                b[i, c] -= lij * b[j, c]
+        d = lower[0, i]
+        for c in range(k):
+            b[i, c] /= d
+
+
+@numba.njit(cache=True, nogil=True)
+def _backward_rows(lower, b):  # pragma: no cover - compiled
+    u = lower.shape[0] - 1
+    m, k = b.shape
+    for i in range(m - 1, -1, -1):
+        for j in range(i + 1, min(m, i + u + 1)):
+            lji = lower[j - i, i]
+            for c in range(k):
+                b[i, c] -= lji * b[j, c]
+        d = lower[0, i]
+        for c in range(k):
+            b[i, c] /= d
+
+
+@numba.njit(cache=True, nogil=True)
+def _forward_vector(lower, b):  # pragma: no cover - compiled
+    u = lower.shape[0] - 1
+    for i in range(b.shape[0]):
+        s = b[i]
+        for j in range(max(0, i - u), i):
+            s -= lower[i - j, j] * b[j]
+        b[i] = s / lower[0, i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _backward_vector(lower, b):  # pragma: no cover - compiled
+    u = lower.shape[0] - 1
+    m = b.shape[0]
+    for i in range(m - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, min(m, i + u + 1)):
+            s -= lower[j - i, i] * b[j]
+        b[i] = s / lower[0, i]
+
+
+def _solve(kernels, lower: np.ndarray, b: np.ndarray, overwrite: bool) -> np.ndarray:
+    lower = np.asarray(lower, dtype=np.float64)   # any layout: LAPACK returns it Fortran-ordered
+    b = np.asarray(b, dtype=np.float64)
+    if b.ndim not in (1, 2) or b.shape[0] != lower.shape[1]:
+        raise ValueError(f"right-hand side of shape {b.shape}: expected ({lower.shape[1]},) or "
+                         f"({lower.shape[1]}, k) rows for the factor")
+    x = b if overwrite and b.flags.c_contiguous and b.flags.writeable else np.array(b, order="C")
+    if x.ndim == 1:
+        kernels[0](lower, x)
+    elif x.shape[1] == 1:
+        kernels[0](lower, x.reshape(-1))
+    elif x.shape[1]:
+        kernels[1](lower, x)
+    return x
+
+
+def forward(lower: np.ndarray, b: np.ndarray, overwrite: bool = False) -> np.ndarray:
+    """L⁻¹ b (row-major; ``overwrite``: in place when b is a C-ordered float64 array)."""
+    return _solve((_forward_vector, _forward_rows), lower, b, overwrite)
+
+
+def backward(lower: np.ndarray, b: np.ndarray, overwrite: bool = False) -> np.ndarray:
+    """L⁻ᵀ b (row-major; ``overwrite``: in place when b is a C-ordered float64 array)."""
+    return _solve((_backward_vector, _backward_rows), lower, b, overwrite)
