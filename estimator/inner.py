@@ -491,6 +491,14 @@ def heading_jacobian(problem: InnerProblem, sol: InnerSolution, psi_rad: np.ndar
     return g - sol.apply_matrix(z)
 
 
+def _dense_bases(problem: InnerProblem) -> tuple[np.ndarray, np.ndarray]:
+    """B(t_i) and Ḃ(t_i) (n, N_x) as dense arrays: the structured path's, else built here."""
+    st = structure(problem)
+    if st is not None:
+        return st.basis, st.dbasis
+    return problem.basis.toarray(), problem.dbasis.toarray()
+
+
 def _gram(weight: np.ndarray, a: np.ndarray) -> np.ndarray:
     """Σ_i weight_i a_i a_iᵀ for a of shape (n, k): (k, k)."""
     return a.T @ (weight[:, None] * a)
@@ -558,10 +566,12 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     rhs_b = rhs[:nb].reshape(n, 2, k)
     np.multiply((hu + du)[:, :, None], beta[:, None, :], out=rhs_b)
     rhs_b += (hv + dv)[:, :, None] * dbeta[:, None, :]
-    xp = rhs[nb:].reshape(-1, 2 * k)
-    xp[...] = problem.basis.T @ (p1[:, :, None] * beta[:, None, :]).reshape(n, 2 * k)
-    xp += problem.dbasis.T @ (p2[:, :, None] * dbeta[:, None, :]
-                              + p3[:, :, None] * beta[:, None, :]).reshape(n, 2 * k)
+    # P-rows, component e: (B ⊙ p1_e + Ḃ ⊙ p3_e)ᵀ β + (Ḃ ⊙ p2_e)ᵀ β̇, with the dense bases (n, N_x)
+    basis, dbasis = _dense_bases(problem)
+    xp = rhs[nb:].reshape(-1, 2, k)
+    for e in (0, 1):
+        xp[:, e] = (basis * p1[:, e:e + 1] + dbasis * p3[:, e:e + 1]).T @ beta
+        xp[:, e] += (dbasis * p2[:, e:e + 1]).T @ dbeta
     a3 = "A3" in rows and ddisp is not None
     if a3:                                                              # Eq. 14
         w3 = np.broadcast_to(np.asarray(problem.w3, dtype=np.float64), (n - 1,))
@@ -575,7 +585,7 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
     # (D − H)ᵀz from the per-sounding vectors: Σ_i β_i ((du − hu)_i · z_i) + β̇_i ((dv − hv)_i · z_i),
     # less the P-rows' and A3's parts of H
     dh = beta.T @ np.einsum("ie,iej->ij", du - hu, zb) + dbeta.T @ np.einsum("ie,iej->ij", dv - hv, zb)
-    dh -= rhs[nb:].T @ z[nb:]
+    dh -= xp.reshape(-1, k).T @ z[nb:]
     if a3:
         dh -= w3d.reshape(-1, k).T @ (zb[:-1] - zb[1:]).reshape(-1, k)
     return gtg + 0.5 * (dh + dh.T), gtr

@@ -92,6 +92,18 @@ def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (b.T @ a.T).T
 
 
+def _band_template(coo: tuple[np.ndarray, np.ndarray, np.ndarray], inv: np.ndarray) -> np.ndarray:
+    """The symmetric matrix of COO triplets (row, col, value; duplicates summed) under the order
+    ``inv`` (unknown i goes to position inv[i]), in LAPACK lower band storage (u + 1, m)."""
+    row, col, val = coo
+    m = inv.size
+    pr, pc = inv[row], inv[col]
+    low = pr >= pc
+    off, pc_low = pr[low] - pc[low], pc[low]
+    u = int(off.max())
+    return np.bincount(off * m + pc_low, weights=val[low], minlength=(u + 1) * m).reshape(u + 1, m)
+
+
 def _band_abs_colsum(lower: np.ndarray) -> np.ndarray:
     """Column sums of |M| for the symmetric M held in LAPACK lower band storage (u + 1, m):
     column j holds M[j + k, j] = lower[k, j] below the diagonal and, by symmetry, M[j − k, j] =
@@ -132,7 +144,7 @@ class Structure:
         self.basis = problem.basis.toarray()                     # B(t_i), (n, N_x), Eq. 2
         self.dbasis = problem.dbasis.toarray()                   # Ḃ(t_i), Eq. 4
         self.basis_sp, self.dbasis_sp = sp.csr_array(problem.basis), sp.csr_array(problem.dbasis)
-        self.basis_t, self.dbasis_t = sp.csr_array(self.basis_sp.T), sp.csr_array(self.dbasis_sp.T)
+        self._basis_t = self._dbasis_t = None
         self.w1 = _weights(problem.w1, n)
         self.sw1 = np.sqrt(self.w1)
         self.pos = np.asarray(problem.pos_ned_m, dtype=np.float64)     # x̂ (Eq. 6)
@@ -231,31 +243,42 @@ class Structure:
             order, inv, band = np.arange(n), np.arange(n), natural
         perm = (2 * order[:, None] + np.arange(2)).ravel()        # interleaved north/east kept
         iperm = (2 * inv[:, None] + np.arange(2)).ravel()
-        row, col, val = self._m_coo
-        pr, pc = iperm[row], iperm[col]
-        low = pr >= pc
-        off, pc_low = pr[low] - pc[low], pc[low]
-        u = int(off.max())
+        self.order, self.perm, self.iperm = order, perm, iperm
+        self._ab_const = self.ab_const_s = None
+        if self.kronecker:                   # M_s's template; M's (u = 2 u_s) only on request
+            self.ab_const_s = _band_template(self._ms_coo, inv)
+            u = 2 * (self.ab_const_s.shape[0] - 1)
+            self._expand = _expansion(self.nc, self.has_a5)
+        else:
+            u = self.ab_const.shape[0] - 1
         if u > MAX_BANDWIDTH:
             raise NotBanded(f"half-bandwidth {u} > {MAX_BANDWIDTH}")
-        m = 2 * n                                                # LAPACK lower band storage,
-        ab = np.bincount(off * m + pc_low, weights=val[low], minlength=(u + 1) * m)   # duplicates summed
-        self.ab_const = ab.reshape(u + 1, m)
-        self.order, self.perm, self.iperm, self.bandwidth = order, perm, iperm, u
-        self.ab_const_s = None                                   # M_s in lower band storage
-        if self.kronecker:
-            row, col, val = self._ms_coo
-            pr, pc = inv[row], inv[col]
-            low = pr >= pc
-            off, pc_low = pr[low] - pc[low], pc[low]
-            us = int(off.max())
-            self.ab_const_s = np.bincount(off * n + pc_low, weights=val[low],
-                                          minlength=(us + 1) * n).reshape(us + 1, n)
-            self._expand = _expansion(self.nc, self.has_a5)
+        self.bandwidth = u
         # the b–P coupling's heading-free factors in RCM sounding order (n, N_x)
         self.w1_basis_o = (self.w1[:, None] * self.basis)[order]
         if self.has_a2:
             self.w2_dbasis_o = (self.w2[:, None] * self.dbasis)[order]
+
+    @property
+    def ab_const(self) -> np.ndarray:
+        """M's heading-free entries (A1, A3, A4) in LAPACK lower band storage, RCM order (2n)."""
+        if self._ab_const is None:
+            self._ab_const = _band_template(self._m_coo, self.iperm)
+        return self._ab_const
+
+    @property
+    def basis_t(self) -> sp.csr_array:
+        """Bᵀ (N_x, n) as CSR, for :meth:`apply_t` (built on request)."""
+        if self._basis_t is None:
+            self._basis_t = sp.csr_array(self.basis_sp.T)
+        return self._basis_t
+
+    @property
+    def dbasis_t(self) -> sp.csr_array:
+        """Ḃᵀ (N_x, n) as CSR, for :meth:`apply_t` (built on request)."""
+        if self._dbasis_t is None:
+            self._dbasis_t = sp.csr_array(self.dbasis_sp.T)
+        return self._dbasis_t
 
     # -- the whitened operator A (Eqs. 12–16), matrix-free ------------------------------------------
 
