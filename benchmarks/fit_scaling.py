@@ -23,6 +23,9 @@ ping a sounding). Each size runs in its own subprocess (so its peak memory, ``ru
   this machine's speed drifts by tens of per cent between runs, so the targets are checked on the
   median of the runs, and their range is printed.
 
+At n = 11 400 it also times the whole fit with glibc's heap pad raised (the default,
+:mod:`estimator.heap`) and left at glibc's default, with the page faults and system time per fit.
+
 Prints a Markdown table of times and ratios, the fitted time-scaling exponents (log–log slope),
 the wall time of the README's quick sweep (``python -m experiments.sweep`` in a subprocess, into a
 temporary folder), the issue's targets against what was measured, and the load average before and
@@ -184,18 +187,45 @@ def worker_memory(n: int) -> dict:
 
 
 def worker_fit_time(n: int, repeat: int) -> dict:
-    """The whole fit's median wall time (s) over ``repeat`` fits after a warm-up, alone."""
+    """The whole fit's median wall time (s) over ``repeat`` fits after a warm-up, alone, and the
+    minor page faults and system time per fit (the process's, through ``getrusage``)."""
+    import resource
+
     from estimator import fit
 
     syn, config = scenario(n)
     fit(syn.survey, config)
-    return {"fit_s": _median_time(lambda: fit(syn.survey, config), repeat)}
+    before = resource.getrusage(resource.RUSAGE_SELF)
+    t_fit = _median_time(lambda: fit(syn.survey, config), repeat)
+    after = resource.getrusage(resource.RUSAGE_SELF)
+    return {"fit_s": t_fit, "minor_faults_per_fit": (after.ru_minflt - before.ru_minflt) / repeat,
+            "system_s_per_fit": (after.ru_stime - before.ru_stime) / repeat}
 
 
-def _subprocess(args: list[str]) -> dict:
+def _subprocess(args: list[str], env: dict | None = None) -> dict:
     out = subprocess.run([sys.executable, "-m", "benchmarks.fit_scaling", *args], cwd=ROOT,
-                         capture_output=True, text=True, check=True)
+                         capture_output=True, text=True, check=True,
+                         env=None if env is None else {**os.environ, **env})
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def heap_pad_effect(n: int = 11400, repeat: int = 5, pairs: int = 2) -> str:
+    """The whole fit at n with glibc's heap pad raised (the default, :mod:`estimator.heap`) and
+    left at glibc's default (``ICEBERG_KEEP_HEAP=0``), alternating fresh subprocesses: median fit
+    time, minor page faults and system time per fit, as a Markdown table."""
+    runs: dict[str, list[dict]] = {"raised (default)": [], "glibc default (ICEBERG_KEEP_HEAP=0)": []}
+    for _ in range(pairs):
+        runs["raised (default)"].append(_subprocess(["--worker-fit", str(n), "--repeat", str(repeat)]))
+        runs["glibc default (ICEBERG_KEEP_HEAP=0)"].append(
+            _subprocess(["--worker-fit", str(n), "--repeat", str(repeat)], env={"ICEBERG_KEEP_HEAP": "0"}))
+    lines = [f"| heap pad, n = {n} | whole fit (s), per run | minor page faults per fit "
+             "| system time per fit (ms) |", "|---|---|---:|---:|"]
+    for name, rs in runs.items():
+        times = " / ".join(f"{r['fit_s']:.3f}" for r in rs)
+        lines.append(f"| {name} | {times} "
+                     f"| {sum(r['minor_faults_per_fit'] for r in rs) / len(rs):.0f} "
+                     f"| {1e3 * sum(r['system_s_per_fit'] for r in rs) / len(rs):.1f} |")
+    return "\n".join(lines)
 
 
 # the sizes whose whole-fit time is a target (issue 8): timed in several fresh subprocesses
@@ -415,6 +445,9 @@ def main(argv: list[str] | None = None) -> int:
         print("\n(GTSAM comparison skipped: gtsam is not installed; pip install -e '.[bench]')")
     print()
     print(targets(rows, sweep_s, gtsam))
+    if 11400 in [r["n"] for r in rows]:
+        print()
+        print(heap_pad_effect())
     print(f"\nload average (1/5/15 min) before {load0[0]:.2f}/{load0[1]:.2f}/{load0[2]:.2f}, "
           f"after {load1[0]:.2f}/{load1[1]:.2f}/{load1[2]:.2f} on {os.cpu_count()} CPUs")
     if not args.no_outer:
