@@ -416,14 +416,19 @@ def gtsam_solve(problem, search, obs, c0: np.ndarray, max_iterations: int = 100,
 
 def compare(n: int, tol: float, block: int = DEFAULT_BLOCK) -> dict:
     """Ours (variable projection) and GTSAM (joint LM, ``block`` soundings per variable, 0 = one
-    variable per sounding) from the same start on the same inner problem; times in s, costs Eq. 1."""
+    variable per sounding) from the same start on the same inner problem; times in s (ours: the
+    median of three runs after one that warms up), costs Eq. 1."""
     from estimator import inner, outer
 
     config, obs, problem, search, c0 = _problem(n)
-    fresh = outer.HeadingSearch(obs=obs, problem=problem, basis=search.basis, eq10=config.eq10)
-    start = time.perf_counter()
-    res = outer.varpro(fresh, c0, tol, config.outer_max_iterations)
-    t_ours = time.perf_counter() - start
+    times = []
+    for run in range(4):   # the first warms up (the compiled substitutions load); median of three
+        fresh = outer.HeadingSearch(obs=obs, problem=problem, basis=search.basis, eq10=config.eq10)
+        start = time.perf_counter()
+        res = outer.varpro(fresh, c0, tol, config.outer_max_iterations)
+        if run:
+            times.append(time.perf_counter() - start)
+    t_ours = sorted(times)[1]
     ours = fresh.evaluate(res.c_free)[0]
     g = gtsam_solve(problem, search, obs, c0, block=block)
     j_gtsam = our_cost(problem, search, g["c"], g["b"], g["p"])

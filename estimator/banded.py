@@ -7,10 +7,11 @@
 LAPACK's banded substitution (``tbtrs``) treats one right-hand side at a time and pays a BLAS call
 per row for each (≈ 12 ns per row and column whatever the bandwidth). The inner solves of the fit
 have 8–16 of them (the b–P coupling L⁻¹[U, C], the heading Jacobian's normal equations), so here a
-row of L is applied to all columns of a row-major b at once: at n = 11 400 soundings (m = 22 800,
-u = 9) 16 columns take ≈ 1.2 ms against ≈ 3 ms, and on the Kronecker form (m = 11 400, u = 2)
-≈ 0.2 ms against ≈ 1.3 ms (``benchmarks/fit_scaling.py`` times the whole fit). One column runs
-the same loop without the inner one, as fast as ``tbtrs``. The arithmetic is LAPACK's
+row of L is applied to all columns of a row-major b at once. Measured on this project's 2-core
+machine at n = 11 400 soundings (m = 22 800, u = 9): 16 columns in 0.9–1.2 ms against 3.1–4.4 ms
+for ``tbtrs``; on the Kronecker form (m = 11 400, u = 2) 15 columns in ≈ 0.2 ms against ≈ 1.2 ms
+(``benchmarks/fit_scaling.py`` times the whole fit). One column runs the same loop without the
+inner one: 0.21 ms for the kernel, as ``tbtrs``. The arithmetic is LAPACK's
 (subtract the known terms, divide by the diagonal) in another order of the sums: the results agree
 to rounding.
 """

@@ -13,7 +13,8 @@ per :class:`~estimator.inner.InnerProblem` (:class:`Structure`):
 - A5 (Eq. 16) as the rank-2 term U Uᵀ (Sherman–Morrison–Woodbury), never as fill;
 - a reverse Cuthill–McKee ordering of the soundings. The chain plus the loop-closure chords form a
   ring, which that ordering turns into a narrow band (half-bandwidth ≈ 4 soundings for one loop);
-  M is then factored by LAPACK's banded Cholesky (``pbtrf``) in O(n) time and memory.
+  M is then factored by LAPACK's banded Cholesky (``pbtrf``) in O(n) time and memory, and its
+  triangular solves take all right-hand sides at once (:mod:`estimator.banded`).
 
 Per heading (:meth:`Structure.factor`) only R(ψ_i), ψ̇_i, the b–P coupling C and the b part of the
 right-hand side are recomputed, all vectorised; the few position control points are eliminated through
