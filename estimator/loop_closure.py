@@ -128,6 +128,38 @@ def _sounding_track(obs: Observations, rate: float, integrator: sp.csr_array | N
     return sounding_track(obs, psi, np.full_like(psi, rate), integrator)
 
 
+def _sounding_tracks(obs: Observations, rates: np.ndarray, integrator: sp.csr_array,
+                     block: int = 32) -> np.ndarray:
+    """:func:`_sounding_track` for many constant rates (g,) at once: (g, n, 2), m, the same values
+    operation for operation (elementwise arithmetic in the same order; the integrator's rows
+    summed in the same order for each column)."""
+    rates = np.asarray(rates, dtype=np.float64)
+    tau = (obs.t_ping_s - obs.t_ping_s[0])[:, None]
+    wx, wy = obs.neg_u_ned_ping[:, :1], obs.neg_u_ned_ping[:, 1:]
+    gx, gy = obs.range_ned_ping[:, :1], obs.range_ned_ping[:, 1:]
+    g0x, g0y = obs.range_ned_m[0]
+    sel, n, m = obs.sel, obs.n, tau.size
+    out = np.empty((rates.size, n, 2))
+    for lo in range(0, rates.size, block):       # pings down, rates across: (m, g) arrays
+        rate = rates[None, lo:lo + block]
+        neg_psi = -(tau * rate)                                   # ψ = ω (t − t_1), at the pings
+        c, s = np.cos(neg_psi), np.sin(neg_psi)
+        rgx, rgy = c * gx - s * gy, s * gx + c * gy               # R_bI R_Iv r
+        q = np.empty((m, 2, rate.shape[1]))                       # Eq. 10's integrand, corrected
+        q[:, 0] = (c * wx - s * wy) + rate * -rgy
+        q[:, 1] = (s * wx + c * wy) + rate * rgx
+        d = (integrator @ q.reshape(m, -1)).reshape(n - 1, 2, -1)
+        d[:, 0] += rgx[sel[1:]]
+        d[:, 0] -= rgx[sel[:-1]]
+        d[:, 1] += rgy[sel[1:]]
+        d[:, 1] -= rgy[sel[:-1]]
+        track = np.empty((n, 2, rate.shape[1]))
+        track[0, 0], track[0, 1] = c[0] * g0x - s[0] * g0y, s[0] * g0x + c[0] * g0y
+        track[1:] = track[:1] + np.cumsum(d, axis=0)
+        out[lo:lo + block] = track.transpose(2, 0, 1)
+    return out
+
+
 def _arc_fraction(obs: Observations, t_s: np.ndarray) -> np.ndarray:
     s = np.concatenate([[0.0], np.cumsum(obs.distance_ice_m)])
     return np.interp(t_s, obs.t_s, s) / max(s[-1], 1e-12)
@@ -375,30 +407,39 @@ def validate_pairs(pairs: np.ndarray, n: int) -> np.ndarray:
     return pairs
 
 
+def _pair_gaps(obs: Observations, k: np.ndarray, j: np.ndarray, alpha: np.ndarray
+               ) -> Callable[[np.ndarray], np.ndarray]:
+    """Rates ω (g,) ↦ the gaps (g, p), m, of the pairs (k, j, α) on the constant-rate DVL tracks
+    (:func:`_sounding_tracks`; Eq. 10's interval integrals built once for every trial rate)."""
+    integrator = segment_integrator(obs)
+
+    def gaps(rates: np.ndarray) -> np.ndarray:
+        p = _sounding_tracks(obs, np.atleast_1d(rates), integrator)
+        return np.linalg.norm(p[:, k] - ((1 - alpha)[:, None] * p[:, j] + alpha[:, None] * p[:, j + 1]),
+                              axis=-1)
+
+    return gaps
+
+
 def given_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None) -> LoopPairs:
     """Pair source ``"given"``: the caller's pairs; ω fitted to them by a bounded 1-D search."""
     pairs = validate_pairs(given, obs.n)
     k, j, alpha = pairs[:, 0].astype(int), pairs[:, 1].astype(int), pairs[:, 2]
-
-    integrator = segment_integrator(obs)   # Eq. 10's interval integrals, for every trial rate
-
-    def gap(rate: float) -> np.ndarray:
-        p = _sounding_track(obs, rate, integrator)
-        return np.linalg.norm(p[k] - ((1 - alpha)[:, None] * p[j] + alpha[:, None] * p[j + 1]), axis=1)
-
-    rate = _rate_closing_pairs(gap, config, np.mean)
-    return LoopPairs(k=k, j=j, alpha=alpha, distance_m=gap(rate), rate_rad_s=rate, source="given")
+    gaps = _pair_gaps(obs, k, j, alpha)
+    rate = _rate_closing_pairs(gaps, config, np.mean)
+    return LoopPairs(k=k, j=j, alpha=alpha, distance_m=gaps(rate)[0], rate_rad_s=rate, source="given")
 
 
-def _rate_closing_pairs(gap: Callable[[float], np.ndarray], config: FitConfig, average) -> float:
-    """The constant rate ω minimising ``average`` of the squared pair gaps: a coarse grid over
-    ±loop_rate_bound_rad_s (the gap is smooth in ω), then a bounded 1-D search around the best."""
+def _rate_closing_pairs(gaps: Callable[[np.ndarray], np.ndarray], config: FitConfig, average) -> float:
+    """The constant rate ω minimising ``average`` of the squared pair gaps (``gaps``: rates (g,) ↦
+    gaps (g, p)): a coarse grid over ±loop_rate_bound_rad_s (the gap is smooth in ω), all its
+    tracks at once, then a bounded 1-D search around the best."""
     bound = config.loop_rate_bound_rad_s
     grid = np.linspace(-bound, bound, config.loop_rate_grid)
-    values = np.array([average(gap(r) ** 2) for r in grid])
+    values = average(gaps(grid) ** 2, axis=1)
     best = int(np.argmin(values))
     lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
-    res = minimize_scalar(lambda r: float(average(gap(r) ** 2)), bounds=(lo, hi), method="bounded",
+    res = minimize_scalar(lambda r: float(average(gaps(r)[0] ** 2)), bounds=(lo, hi), method="bounded",
                           options={"xatol": 1e-12 + 1e-6 * (hi - lo)})
     return float(res.x)
 
@@ -430,14 +471,9 @@ def survey_pairs(obs: Observations, config: FitConfig, given: np.ndarray | None 
         raise EstimatorError("survey.loop_closure: no detection falls inside the soundings' span")
     alpha = np.clip((t_e - t[j]) / (t[j + 1] - t[j]), 0.0, 1.0)
 
-    integrator = segment_integrator(obs)   # Eq. 10's interval integrals, for every trial rate
-
-    def gap(rate: float) -> np.ndarray:
-        p = _sounding_track(obs, rate, integrator)
-        return np.linalg.norm(p[k] - ((1 - alpha)[:, None] * p[j] + alpha[:, None] * p[j + 1]), axis=1)
-
-    rate = _rate_closing_pairs(gap, config, np.median)
-    return LoopPairs(k=k.astype(np.int64), j=j.astype(np.int64), alpha=alpha, distance_m=gap(rate),
+    gaps = _pair_gaps(obs, k, j, alpha)
+    rate = _rate_closing_pairs(gaps, config, np.median)
+    return LoopPairs(k=k.astype(np.int64), j=j.astype(np.int64), alpha=alpha, distance_m=gaps(rate)[0],
                      rate_rad_s=rate, source="survey", record_index=record)
 
 
