@@ -121,8 +121,13 @@ def test_nearest_capped_equals_kdtree_distances_and_batches():
     cap = 30.0
     reference = np.stack([np.minimum(KDTree(p[early]).query(p[late])[0], cap) for p in tracks])
     for size, batch in ((16, 2048), (8, 3), (5, 1)):   # tiny batches split a query run's candidates
-        got = lc._nearest_capped(np.moveaxis(tracks, -1, 0), early, late, cap, size=size, batch=batch)
+        got = lc._nearest_capped_blocks(np.moveaxis(tracks, -1, 0), early, late, cap, size=size, batch=batch)
         np.testing.assert_array_equal(got, reference)
+    # the compiled cells, at this cap, a cap below the points' spacing and one beyond the tracks;
+    # a cap too small to number the cells takes the NumPy path
+    for c in (cap, 0.05, 1e5, 1e-30):
+        reference = np.stack([np.minimum(KDTree(p[early]).query(p[late])[0], c) for p in tracks])
+        np.testing.assert_array_equal(lc._nearest_capped(np.moveaxis(tracks, -1, 0), early, late, c), reference)
 
 
 def test_short_overlap_counts_as_the_cap():
