@@ -127,7 +127,8 @@ def test_nearest_capped_equals_kdtree_distances_and_batches():
     # a cap too small to number the cells takes the NumPy path
     for c in (cap, 0.05, 1e5, 1e-30):
         reference = np.stack([np.minimum(KDTree(p[early]).query(p[late])[0], c) for p in tracks])
-        np.testing.assert_array_equal(lc._nearest_capped(np.moveaxis(tracks, -1, 0), early, late, c), reference)
+        got = lc._nearest_capped(np.moveaxis(tracks, -1, 0), early, late, c)
+        np.testing.assert_array_equal(got, reference)
 
 
 def test_short_overlap_counts_as_the_cap():
