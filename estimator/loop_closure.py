@@ -82,6 +82,29 @@ def find_pairs(obs: Observations, config: FitConfig, given=None) -> LoopPairs:
 
 
 # ---- the dead-reckoned DVL track ----------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _integrate_tracks(c, s, rates, gx, gy, wx, wy, half_dt, out):  # pragma: no cover - compiled
+    # per rate ω (row) and sample k: R_bI R_Iv r = (c gx − s gy, s gx + c gy); Eq. 10's integrand
+    # under ψ = ω τ, R_bI R_Iv (−u) + ω J R_bI R_Iv r; its trapezoid sums ½ (q_k + q_{k−1}) Δτ,
+    # accumulated in order (halving a normal float is exact: the ½ goes with Δτ), plus the lever
+    for g in range(c.shape[0]):
+        rate = rates[g]
+        sum_x = sum_y = 0.0
+        prev_x = prev_y = 0.0
+        for k in range(c.shape[1]):
+            ck, sk = c[g, k], s[g, k]
+            rgx = ck * gx[k] - sk * gy[k]
+            rgy = sk * gx[k] + ck * gy[k]
+            qx = (ck * wx[k] - sk * wy[k]) - rate * rgy
+            qy = (sk * wx[k] + ck * wy[k]) + rate * rgx
+            if k:
+                sum_x += (qx + prev_x) * half_dt[k - 1]
+                sum_y += (qy + prev_y) * half_dt[k - 1]
+            prev_x, prev_y = qx, qy
+            out[0, g, k] = sum_x + rgx
+            out[1, g, k] = sum_y + rgy
+
+
 def _decimated_tracks_fn(obs: Observations, max_samples: int = 1500
                          ) -> tuple[Callable[[np.ndarray], np.ndarray], np.ndarray]:
     """Rates ω (g,) rad/s ↦ the ice-relative tracks at every ``stride``-th ping, one per rate
@@ -94,21 +117,13 @@ def _decimated_tracks_fn(obs: Observations, max_samples: int = 1500
     gx, gy = obs.range_ned_ping[idx].T.copy()
     half_dt = 0.5 * np.diff(tau)
 
-    def tracks(rates: np.ndarray, block: int = 16) -> np.ndarray:
+    def tracks(rates: np.ndarray) -> np.ndarray:
         rates = np.asarray(rates, dtype=np.float64).reshape(-1, 1)
-        out = np.zeros((2, rates.shape[0], tau.size))
-        for lo in range(0, rates.shape[0], block):  # a few rates at a time: temporaries stay in cache
-            rate, track = rates[lo:lo + block], out[:, lo:lo + block]
-            # R(−ψ) under ψ = ω τ, with −(ω τ) = (−ω) τ exactly
-            neg_psi = -rate * tau
-            c, s = np.cos(neg_psi), np.sin(neg_psi)
-            rgx, rgy = c * gx - s * gy, s * gx + c * gy          # R_bI R_Iv r
-            # Eq. 10 integrand under ψ = ω τ: R_bI R_Iv(−u) + ω J R_bI R_Iv r, trapezoid rule (halving
-            # a normal float is exact, so ½ (q_k + q_{k+1}) Δτ may take the ½ with Δτ)
-            for axis, q in enumerate(((c * wx - s * wy) - rate * rgy, (s * wx + c * wy) + rate * rgx)):
-                np.cumsum((q[:, 1:] + q[:, :-1]) * half_dt, axis=1, out=track[axis, :, 1:])
-            track[0] += rgx
-            track[1] += rgy
+        out = np.empty((2, rates.shape[0], tau.size))
+        # R(−ψ) under ψ = ω τ, with −(ω τ) = (−ω) τ exactly; the cosines and sines in NumPy, the
+        # rest compiled (_integrate_tracks), operation for operation as NumPy would take it
+        neg_psi = -rates * tau
+        _integrate_tracks(np.cos(neg_psi), np.sin(neg_psi), rates[:, 0], gx, gy, wx, wy, half_dt, out)
         return out
 
     return tracks, idx
