@@ -153,10 +153,10 @@ def test_batched_tracks_equal_one_rate_at_a_time(synthetic_obs):
     obs, _ = synthetic_obs
     tracks, _ = lc._decimated_tracks_fn(obs)
     rates = np.linspace(-1e-3, 1e-3, 37)
-    for block in (1, 16, 64):
-        got = tracks(rates, block=block)
-        for i, r in enumerate(rates):
-            np.testing.assert_array_equal(got[:, i].T, _track_reference(obs, r))
+    got = tracks(rates)                       # compiled, all rates at once: NumPy's values, bit for bit
+    for i, r in enumerate(rates):
+        np.testing.assert_array_equal(got[:, i].T, _track_reference(obs, r))
+        np.testing.assert_array_equal(tracks(np.array([r]))[:, 0], got[:, i])
 
 
 def test_rate_search_equals_the_per_rate_search(synthetic_obs):
