@@ -347,7 +347,7 @@ def _build_estimate(config, obs: Observations, pos_basis, psi_basis, heading_c, 
             raise EstimatorError(f"the fit produced a non-finite {name}; the problem is ill-posed")
     sounding_b = np.column_stack([b, obs.pos_ned_m[:, 2]])
     psi = psi_basis.evaluate(heading_c, obs.t_s)
-    x_b = pos_basis.evaluate(sol.control_points_m, obs.t_s)
+    x_b = search.problem.basis @ sol.control_points_m       # B(t_i) P: the problem's own basis
     veh_h = rotate(-psi, obs.vehicle_pos_ned_m[:, :2] - x_b)
     pairs = np.zeros((0, 3)) if loop is None else np.column_stack([loop.k, loop.j, loop.alpha])
     cond = inner.condition_estimate(sol)

@@ -556,10 +556,13 @@ class Heading:
     def normal_abs_colsum(self) -> np.ndarray:
         """Column sums of |AᵀWA| over A1..A4 plus those of A5ᵀA5 (as ``inner.condition_estimate``)."""
         st = self.st
-        ac = np.abs(self._coupling()[:, self.a5:])              # |C|, RCM order: (2n, 2 N_x)
+        # C's entries are ±p, ±q (:meth:`_coupling`): row (i, a) of |C| sums to Σ_c |p_ic| + |q_ic|,
+        # as does column (c, e) over i
+        p, q = _rotated_coupling(st, self.cos, self.sin, self.rate)
+        s_pq = np.abs(p) + np.abs(q)                             # (n, N_x), RCM order
         col_b = np.empty(2 * st.n)
-        col_b[st.perm] = _band_abs_colsum(self.m_band) + ac.sum(axis=1)
-        col_p = ac.sum(axis=0) + np.abs(st.d).sum(axis=0)
+        col_b[st.perm] = _band_abs_colsum(self.m_band) + np.repeat(s_pq.sum(axis=1), 2)
+        col_p = np.repeat(s_pq.sum(axis=0), 2) + np.abs(st.d).sum(axis=0)
         col = np.concatenate([col_b, col_p])
         if st.has_a5:
             col[: 2 * st.n] += st.sw5**2 * st.n
