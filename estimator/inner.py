@@ -560,7 +560,7 @@ def heading_normal_equations(problem: InnerProblem, sol: InnerSolution, psi_rad:
         gram_weight += w2 * q * q * bb
         gtg += _gram(w2 * bb, dbeta)
     gtg += _gram(gram_weight, beta)
-    # the solve's right-hand side H + D, written in place: b-rows, then P-rows (sparse Bᵀ, Ḃᵀ)
+    # the solve's right-hand side H + D, written in place: b-rows, then P-rows
     nb = 2 * n
     rhs = np.empty((nb + 2 * problem.n_ctrl, k))
     rhs_b = rhs[:nb].reshape(n, 2, k)
