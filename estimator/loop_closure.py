@@ -400,7 +400,7 @@ def pairs_on_track(obs: Observations, config: FitConfig, rate: float, source: st
     if early.size < 2 or late.size < 1:
         raise EstimatorError("no loop-closure pairs found: too few soundings in the early or late pass "
                              f"({early.size} early, {late.size} late)")
-    late, _, _ = _overlap(points, early, late)
+    late = late[int(np.argmin(np.linalg.norm(points[late] - points[0], axis=1))):]   # the overlap
     _, nearest = KDTree(points[early]).query(points[late])
     j0 = early[nearest]
     j_last = early[-1]
@@ -436,7 +436,9 @@ def closure_objective(obs: Observations, config: FitConfig, rate: float,
     frac = _arc_fraction(obs, obs.t_s)
     early = np.flatnonzero(frac <= config.loop_early_fraction)
     late = np.flatnonzero(frac >= 1 - config.loop_late_fraction)
-    return _closure_objective(points, early, late, config.loop_cap_m)
+    # the batched (compiled) form: _closure_objective's value, bit for bit, without a KD-tree
+    return float(_closure_objectives(np.asarray(points, dtype=np.float64).T[:, None, :], early, late,
+                                     config.loop_cap_m)[0])
 
 
 def quadratic_track(obs: Observations, config: FitConfig, rate: float) -> np.ndarray:
