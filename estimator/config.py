@@ -10,7 +10,8 @@ components say *how*, each of them something a sweep can vary on its own:
 - ``search`` (:class:`SearchConfig`): the outer search over the heading spline;
 - ``robust`` (:class:`RobustConfig`): a robust loss by IRLS;
 - ``screening`` (:class:`ScreeningConfig`): DVL screening before the fit;
-- ``uncertainty`` (:class:`UncertaintyConfig`): the covariances in the Estimate.
+- ``uncertainty`` (:class:`UncertaintyConfig`): the covariances in the Estimate;
+- ``calibration`` (:class:`CalibrationConfig`): sensor errors estimated in the fit (off by default).
 
 A field is set by its dotted name, ``config.replace(**{"pairs.cap_m": 20})`` or
 ``config.with_overrides({"pairs": {"cap_m": 20}})``, and read as ``config.pairs.cap_m`` (or
@@ -48,80 +49,24 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from estimator.config_aliases import ALIASES, install_alias_properties, warn_deprecated
+from estimator.config_checks import ConfigError
+from estimator.config_checks import choice as _choice
+from estimator.config_checks import fail as _fail
+from estimator.config_checks import flag as _flag
+from estimator.config_checks import integer as _integer
+from estimator.config_checks import is_number as _is_number
+from estimator.config_checks import objective_tuple as _objective_tuple
+from estimator.config_checks import positive as _positive
 from estimator.errors import EstimatorError
 
 OBJECTIVES = ("A1", "A2", "A3", "A4", "A5")
 # the names PairsConfig.source accepts: "auto" and the pair sources of estimator.pairs.sources.PAIR_SOURCES
 PAIR_SOURCE_NAMES = ("auto", "track", "given", "icp", "survey")
-
-
-class ConfigError(EstimatorError):
-    """A config field has a bad value. ``owner.field = value: why``; the message names all four."""
-
-    def __init__(self, owner: str, field: str, value: Any, why: str) -> None:
-        super().__init__(f"{owner}.{field} = {value!r}: {why}")
-        self.owner, self.field, self.value, self.why = owner, field, value, why
-
-
-# ---- checks (each names the config, the field and the value) -----------------------------------
-def _fail(config: Any, name: str, why: str) -> None:
-    raise ConfigError(type(config).__name__, name, getattr(config, name), why)
-
-
-def _is_number(value: Any) -> bool:
-    try:
-        return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    except OverflowError:  # an int too large for a float
-        return False
-
-
-def _integer(config: Any, name: str, minimum: int) -> None:
-    value = getattr(config, name)
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        _fail(config, name, f"must be an integer >= {minimum}")
-
-
-def _positive(config: Any, name: str, optional: bool = False) -> None:
-    value = getattr(config, name)
-    if optional and value is None:
-        return
-    if not _is_number(value) or not value > 0:
-        _fail(config, name, "must be None (derived from the survey) or a finite number > 0" if optional
-              else "must be a finite number > 0")
-
-
-def _flag(config: Any, name: str) -> None:
-    if not isinstance(getattr(config, name), bool):
-        _fail(config, name, "must be true or false")
-
-
-def _choice(config: Any, name: str, choices: tuple[str, ...]) -> None:
-    value = getattr(config, name)
-    if not isinstance(value, str) or value not in choices:
-        _fail(config, name, f"unknown option; expected one of {list(choices)}")
-
-
-def _objective_tuple(config: Any, name: str, allowed: tuple[str, ...], what: str) -> None:
-    """Make a list (or one string) of objective names a tuple, and check its names."""
-    value = getattr(config, name)
-    if isinstance(value, str):
-        value = (value,)
-    if isinstance(value, list):
-        value = tuple(value)
-    object.__setattr__(config, name, value)
-    if not isinstance(value, tuple):
-        _fail(config, name, "must be a list of objective names")
-    for obj in value:
-        if not isinstance(obj, str) or obj not in allowed:
-            _fail(config, name, f"unknown objective {obj!r}; {what} {allowed}")
-    if len(set(value)) != len(value):
-        _fail(config, name, "must be a tuple without repeats")
 
 
 # ---- the components ------------------------------------------------------------------------------
@@ -273,9 +218,27 @@ class UncertaintyConfig:
             _fail(self, "samples", "must be 0 (analytic) or an integer >= 2")
 
 
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """Sensor errors estimated in the fit beside the heading (estimator.calibration), each on or off:
+    ``dvl_scale``, the DVL velocity scale-factor error k (reported = (1 + k) × true); ``dvl_yaw``, the
+    DVL's yaw misalignment (rad) about the vehicle's down axis; ``ins_heading_bias``, a constant
+    error (rad) of the INS's recorded yaw. ``iterations``: at most this many Gauss–Newton steps."""
+
+    dvl_scale: bool = False
+    dvl_yaw: bool = False
+    ins_heading_bias: bool = False
+    iterations: int = 4
+
+    def __post_init__(self) -> None:
+        for name in ("dvl_scale", "dvl_yaw", "ins_heading_bias"):
+            _flag(self, name)
+        _integer(self, "iterations", 1)
+
+
 COMPONENTS: dict[str, type] = {
     "weights": WeightsConfig, "pairs": PairsConfig, "search": SearchConfig, "robust": RobustConfig,
-    "screening": ScreeningConfig, "uncertainty": UncertaintyConfig,
+    "screening": ScreeningConfig, "uncertainty": UncertaintyConfig, "calibration": CalibrationConfig,
 }
 
 
@@ -287,7 +250,8 @@ class FitConfig:
     What is estimated: position and heading B-splines of ``*_elements`` elements of degree
     ``*_degree``; a sounding every ``sounding_interval_s`` (0: every DVL ping); the ``objectives``
     of Eq. 1 (A1 required); Eq. 10 as ``"corrected"`` or as printed (``"literal"``). How: the
-    components ``weights``, ``pairs``, ``search``, ``robust``, ``screening``, ``uncertainty``.
+    components ``weights``, ``pairs``, ``search``, ``robust``, ``screening``, ``uncertainty``,
+    ``calibration``.
 
     Keyword arguments (and :meth:`replace`, :meth:`with_overrides`) take the fields by name, a
     component as its config or as a mapping of its fields, a component's field by its dotted name
@@ -310,6 +274,7 @@ class FitConfig:
     robust: RobustConfig = RobustConfig()
     screening: ScreeningConfig = ScreeningConfig()
     uncertainty: UncertaintyConfig = UncertaintyConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
 
     def __init__(self, **values: Any) -> None:
         # stacklevel 3: _merge, __init__, the caller

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from estimator import dvl_screen, inner, uncertainty
+from estimator import calibration, dvl_screen, inner, uncertainty
 from estimator.blas_threads import single_blas_thread
 from estimator.config import FitConfig, method_preset
 from estimator.errors import EstimatorError
@@ -190,6 +190,10 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
         result = outer_search(search, config, c_new)
         solves += result.inner_solves
         refinements += 1
+    calib = None
+    if calibration.enabled(config):   # sensor calibration beside the heading (estimator.calibration)
+        search, result, calib = calibration.calibrate(search, config, result, config.weights.scheme)
+        solves, problem, obs = solves + result.inner_solves, search.problem, search.obs
     flags: dict[str, np.ndarray] = {}
     if config.robust.loss != "linear":
         problem, search, result, flags, irls_notes = _irls(obs, config, problem, search, result)
@@ -215,6 +219,7 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
                           warnings, search, time.perf_counter() - start, cov)
     est.diagnostics["loop_refinements"] = refinements
     est.diagnostics["notes"] = notes
+    calibration.record(est.diagnostics, calib)
     if flags:
         est.flags.update(flags)
         est.diagnostics["rejected"] = {name: int(np.count_nonzero(v)) for name, v in flags.items()
@@ -455,6 +460,10 @@ def _fit_known_heading(survey: Survey, config: FitConfig, pairs, heading, start:
             search = search.with_problem(problem)
         except EstimatorError as exc:
             warnings.append(f"pairs on the known heading's track failed ({exc}); kept the first pairs")
+    calib = None
+    if calibration.enabled(config):
+        search, calib = calibration.calibrate_known_heading(search, config, psi, rate, config.weights.scheme)
+        obs = search.obs
     sol = search.evaluate_heading(psi, rate)
     # the Estimate's heading spline: least squares to the known heading at the pings (ψ(t_1) free)
     basis = psi_basis.values(t).toarray()
@@ -472,4 +481,5 @@ def _fit_known_heading(survey: Survey, config: FitConfig, pairs, heading, start:
     est = _build_estimate(config, obs, pos_basis, psi_basis, heading_c, sol, loop, weights, result,
                           warnings, search, time.perf_counter() - start, cov)
     est.diagnostics["heading_source"] = "given"
+    calibration.record(est.diagnostics, calib)
     return est, prep.pair_report

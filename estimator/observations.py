@@ -74,6 +74,13 @@ class Observations:
     screening: dict | None = None
     # (p, 2) external loop-closure detections (t_late_s, t_early_s) from survey.loop_closure, or None
     loop_closure_t_s: np.ndarray | None = None
+    # the ping-level inputs of Eqs. 6, 8 and 10, kept so that :mod:`estimator.calibration` can redo
+    # them under a sensor calibration: u and r in v (m, 3), R_Iv at the pings (a scipy Rotation)
+    # and the vehicle's INS velocity x_v'(t_i) (n, 3) in I; None: not kept
+    vel_v_ping: np.ndarray | None = None
+    range_v_ping: np.ndarray | None = None
+    rot_iv_ping: object | None = None
+    vehicle_vel_ned_m_s: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -191,4 +198,5 @@ def build_observations(survey: Survey, interval_s: float,
         bridge_sigma_m=bridge, screening=screening,
         loop_closure_t_s=None if getattr(survey, "loop_closure", None) is None else np.column_stack(
             [survey.loop_closure.t_late_s, survey.loop_closure.t_early_s]),
+        vel_v_ping=u_v, range_v_ping=r_v, rot_iv_ping=rot_iv, vehicle_vel_ned_m_s=vel_v[sel],
     )
