@@ -15,17 +15,20 @@ The parameters κ, each switched by its own ``calibration.*`` flag:
 Under κ the ping-level vectors are rotated and scaled anew (:func:`calibrated_observations`) and Eqs.
 6, 8 and 10 follow exactly. The fit (:func:`calibrate`) is a Gauss–Newton iteration on the joint
 projected residual r(c, κ) of Eq. 18 (c: the free heading control points): its Jacobian is the
-heading search's own variable-projection Jacobian ``[∂r/∂c]`` beside central differences
+heading search's own variable-projection Jacobian ``[∂r/∂c]`` beside forward differences
 ``∂r/∂κ`` (each one inner solve at fixed c, with θ* re-solved, so also projected). Each step is
-followed by a warm-started heading search. The covariance of κ is σ₀² [(JᵀJ)⁻¹]_κκ with J = [J_c,
-J_κ]: it carries the correlation of κ with the heading. σ₀² = 1 under σ weighting, else the
-a-posteriori variance factor.
+followed by a warm-started heading search. The white covariance of κ is σ₀² [(JᵀJ)⁻¹]_κκ with
+J = [J_c, J_κ]: it carries the correlation of κ with the heading (σ₀² = 1 under σ weighting, else
+the a-posteriori variance factor). The reported one is a Newey–West sandwich for residuals
+correlated in time (:func:`correlated_covariance`), never smaller than the white one.
 
 Observability (see docs/method.md, "Sensor calibration in the fit"): loop closure (A3 with A4) is
 blind to all three: a scale or a rotation of every DVL step about the down axis scales or rotates a
 closed track into a closed track. They are seen only through the INS and GPS (A1, A2), against the
-position spline's freedom; with a level vehicle δ and β rotate the same vectors by the same angle,
-so only their sum is observable (the fit warns when their correlation exceeds 0.99).
+position spline's freedom: in one loop, a scaled map with the iceberg translating by −k R(ψ) p(t)
+(p the vehicle's path in b) fits A1 and A2 exactly but for the lever arm, so INS errors of that
+shape alias into k. With a level vehicle δ and β rotate the same vectors by the same angle, so only
+δ − β is observable (the fit warns when their correlation exceeds 0.99).
 """
 
 from __future__ import annotations
@@ -41,11 +44,12 @@ from scipy.spatial.transform import Rotation
 from estimator.errors import EstimatorError
 from estimator.observations import Observations
 from estimator.outer import HeadingSearch, OuterResult, outer_search
+from estimator.uncertainty import integrated_correlation_s
 
 NAMES = ("dvl_scale", "dvl_yaw", "ins_heading_bias")
 UNITS = {"dvl_scale": "1", "dvl_yaw": "rad", "ins_heading_bias": "rad"}
-# central-difference steps of ∂r/∂κ: r is nearly linear in κ (a scale and small rotations), so the
-# truncation error is O(h²) of a curvature of order 1: negligible at 1e-4
+# forward-difference steps of ∂r/∂κ: r is affine in the data, which are affine in 1/(1 + k), cos δ
+# and sin δ, so the truncation error is O(h) relative: 1e-4 of the Gauss–Newton step
 STEPS = {"dvl_scale": 1e-4, "dvl_yaw": 1e-4, "ins_heading_bias": 1e-4}
 # a Gauss–Newton step below this fraction of every parameter's σ ends the iteration
 STEP_TOLERANCE_SIGMA = 0.01
@@ -173,15 +177,14 @@ class _Calibrator:
             return s.evaluate_heading(*heading).residual
         return s.residual(c_free)
 
-    def jacobian(self, kappa: np.ndarray, c_free: np.ndarray | None, heading=None) -> np.ndarray:
-        """∂r/∂κ (rows, p) by central differences at fixed heading."""
+    def jacobian(self, kappa: np.ndarray, r: np.ndarray, c_free: np.ndarray | None, heading=None
+                 ) -> np.ndarray:
+        """∂r/∂κ (rows, p) by forward differences at a fixed heading from ``r``, the residual at κ."""
         cols = []
         for m, h in enumerate(self.steps):
-            up, down = kappa.copy(), kappa.copy()
+            up = kappa.copy()
             up[m] += h
-            down[m] -= h
-            cols.append((self.residual(up, c_free, heading) - self.residual(down, c_free, heading))
-                        / (2.0 * h))
+            cols.append((self.residual(up, c_free, heading) - r) / h)
         return np.column_stack(cols)
 
 
@@ -239,8 +242,6 @@ def correlated_covariance(jac: np.ndarray, r: np.ndarray, owner: np.ndarray, t_s
     largest integrated autocorrelation time of the score series
     (:func:`estimator.uncertainty.integrated_correlation_s`), at most half the soundings. White
     residuals give back the fit's own covariance, to sampling error."""
-    from estimator.uncertainty import integrated_correlation_s
-
     jc, jk = jac[:, :-n_params], jac[:, -n_params:]
     if jc.shape[1]:
         jk = jk - jc @ np.linalg.lstsq(jc, jk, rcond=None)[0]
@@ -271,13 +272,17 @@ def calibrate(search: HeadingSearch, config, result: OuterResult, scheme: str
     current, res = search, result
     cost0 = cost = current.cost(c)
     solves, converged, iterations = 0, False, 0
+
+    def linearised(search_k, kappa_k, c_k):
+        r_k = search_k.residual(c_k)
+        return r_k, np.hstack([search_k.jacobian(c_k), cal.jacobian(kappa_k, r_k, c_k)])
+
+    r, jac = linearised(current, kappa, c)
+    p = len(names)
     for iterations in range(1, config.calibration.iterations + 1):  # noqa: B007 - reported
-        r = current.residual(c)
-        jac = np.hstack([current.jacobian(c), cal.jacobian(kappa, c)])
         step, inv = _solve(jac, r)
-        factor = _variance_factor(current, r, len(names), scheme)
-        sigma = np.sqrt(np.maximum(factor * np.diag(inv)[-len(names):], 0.0))
-        dk, dc = step[-len(names):], step[:-len(names)]
+        sigma = np.sqrt(np.maximum(_variance_factor(current, r, p, scheme) * np.diag(inv)[-p:], 0.0))
+        dk, dc = step[-p:], step[:-p]
         if np.all(np.abs(dk) <= STEP_TOLERANCE_SIGMA * np.maximum(sigma, 1e-300)):
             converged = True
             break
@@ -295,9 +300,9 @@ def calibrate(search: HeadingSearch, config, result: OuterResult, scheme: str
         if not accepted:
             converged = True          # no step lowers the cost: at the minimum to rounding
             break
+        r, jac = linearised(current, kappa, c)
     # the covariance at the final point: J = [J_c, J_κ] (heading correlation included)
     sol = current.evaluate(c)[0]
-    jac = np.hstack([current.jacobian(c), cal.jacobian(kappa, c)])
     res = dataclasses.replace(res, inner_solves=solves + cal.solves)
     out = _result(names, kappa, current, sol, jac, scheme, iterations, cost0, cost, converged)
     return current, res, out
@@ -334,11 +339,10 @@ def calibrate_known_heading(search: HeadingSearch, config, psi_ping_rad: np.ndar
     r = cal.residual(kappa, None, heading)
     cost0 = cost = float(r @ r)
     converged, iterations = False, 0
+    jac = cal.jacobian(kappa, r, None, heading)
     for iterations in range(1, config.calibration.iterations + 1):  # noqa: B007 - reported
-        jac = cal.jacobian(kappa, None, heading)
         step, inv = _solve(jac, r)
-        factor = _variance_factor(search, r, len(names), scheme)
-        sigma = np.sqrt(np.maximum(factor * np.diag(inv), 0.0))
+        sigma = np.sqrt(np.maximum(_variance_factor(search, r, len(names), scheme) * np.diag(inv), 0.0))
         if np.all(np.abs(step) <= STEP_TOLERANCE_SIGMA * np.maximum(sigma, 1e-300)):
             converged = True
             break
@@ -348,9 +352,9 @@ def calibrate_known_heading(search: HeadingSearch, config, psi_ping_rad: np.ndar
             converged = True
             break
         kappa, r, cost = trial, r_new, float(r_new @ r_new)
+        jac = cal.jacobian(kappa, r, None, heading)
     final = cal.search(kappa)
     sol = final.evaluate_heading(psi_ping_rad, rate_ping_rad_s)
-    jac = cal.jacobian(kappa, None, heading)
     out = _result(names, kappa, final, sol, jac, scheme, iterations, cost0, cost, converged)
     return final, out
 
