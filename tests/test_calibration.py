@@ -165,3 +165,26 @@ def test_yaw_and_heading_bias_together_warn(simulated):
     sigma = alone.diagnostics["calibration"]["dvl_yaw"]["sigma"]
     difference = diag["dvl_yaw"]["value"] - diag["ins_heading_bias"]["value"]
     assert abs(difference - YAW_RAD) <= N_SIGMA * sigma
+
+
+def test_sandwich_sigma_white_and_correlated():
+    """White residuals: the sandwich gives the white covariance back, to its sampling error.
+    AR(1) residuals of correlation ρ = 0.9 along a slowly varying score: the variance grows
+    towards (1 + ρ)/(1 − ρ) = 19 times the white one (Bartlett weights take part of it)."""
+    rng = np.random.default_rng(5)
+    n = 4000
+    t = np.arange(n) * 2.0
+    owner = np.repeat(np.arange(n), 2)
+    slow = np.repeat(np.cos(2 * np.pi * t / t[-1]), 2)
+    jac = np.column_stack([rng.standard_normal(2 * n), slow, 1.0 + 0.5 * slow])
+    white = rng.standard_normal(2 * n)
+    ref = np.linalg.inv(jac.T @ jac)[1:, 1:]
+    cov, _ = calibration.correlated_covariance(jac, white, owner, t, 2)
+    # Bartlett, bandwidth L ≈ 2: relative sampling error of a variance ≈ √(2 (2L + 1) / n) ≈ 0.05
+    np.testing.assert_allclose(np.diag(cov), np.diag(ref), rtol=0.25)
+    ar = np.zeros(n)
+    for i in range(1, n):
+        ar[i] = 0.9 * ar[i - 1] + np.sqrt(1 - 0.81) * rng.standard_normal()
+    cov, bandwidth = calibration.correlated_covariance(jac, np.repeat(ar, 2), owner, t, 2)
+    assert bandwidth > 10 * 2.0
+    assert np.all(np.diag(cov) > 5.0 * np.diag(ref))
