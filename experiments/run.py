@@ -166,6 +166,9 @@ def _fit_columns(estimate) -> dict[str, Any]:
     row["n_bridged_gaps"] = len(screening.get("bridged_gaps_s", ()))
     for name, count in (diagnostics.get("rejected") or {}).items():
         row[f"n_{name}"] = count
+    for name, value in (diagnostics.get("calibration") or {}).items():
+        if isinstance(value, dict):     # estimator.calibration: an estimated sensor error and its σ
+            row[f"calibration_{name}"], row[f"calibration_{name}_sigma"] = value["value"], value["sigma"]
     return row
 
 
