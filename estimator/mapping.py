@@ -31,6 +31,7 @@ Any motion can be used: an :class:`~estimator.estimate.Estimate` (paper, baselin
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -300,6 +301,11 @@ def map_multibeam(estimate: Any, survey: Survey, *, screen: SpikeScreen | bool |
     mb = survey.multibeam
     if mb is None:
         raise EstimatorError("the survey has no multibeam record; no map can be made")
+    bias = ((getattr(estimate, "diagnostics", None) or {}).get("calibration") or {}).get("ins_heading_bias")
+    if bias:    # the INS heading bias β the fit estimated (estimator.calibration): cast at yaw − β
+        rpy = survey.nav.rpy_rad.copy()
+        rpy[:, 2] -= bias["value"]
+        survey = dataclasses.replace(survey, nav=dataclasses.replace(survey.nav, rpy_rad=rpy))
     lo, hi = estimate_span_s(estimate)
     in_span = (mb.t_s >= lo) & (mb.t_s <= hi)
     # the motion at each ping's time, or at each beam's own (clamped to the estimate's span)

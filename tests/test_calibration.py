@@ -188,3 +188,24 @@ def test_sandwich_sigma_white_and_correlated():
     cov, bandwidth = calibration.correlated_covariance(jac, np.repeat(ar, 2), owner, t, 2)
     assert bandwidth > 10 * 2.0
     assert np.all(np.diag(cov) > 5.0 * np.diag(ref))
+
+
+def test_multibeam_cast_with_the_estimated_heading_bias(simulated):
+    """A fit that estimated an INS heading bias β casts the multibeam at the recorded yaw − β: the
+    biased survey then maps exactly as the clean one does under the same motion."""
+    from estimator.io import MultibeamRecord
+    from estimator.mapping import map_multibeam
+
+    survey, _ = simulated
+    rng = np.random.default_rng(3)
+    t_mb = survey.nav.t_s[50:-50:200]
+    mb = MultibeamRecord(t_s=t_mb, beam_angle_rad=np.linspace(-1.0, 1.0, 8),
+                         range_m=rng.uniform(20.0, 60.0, (t_mb.size, 8)), range_noise_m=0.05)
+    clean = dataclasses.replace(survey, multibeam=mb)
+    biased = _inject(clean, bias_rad=BIAS_RAD)
+    est = fit(survey, method_preset("paper").replace(**{"uncertainty.covariance": False}))
+    told = dataclasses.replace(est, diagnostics={
+        **est.diagnostics, "calibration": {"ins_heading_bias": {"value": BIAS_RAD, "sigma": 1e-3}}})
+    want = map_multibeam(est, clean, screen=False).points_b_m
+    np.testing.assert_allclose(map_multibeam(told, biased, screen=False).points_b_m, want, atol=1e-6)
+    assert np.abs(map_multibeam(est, biased, screen=False).points_b_m - want).max() > 0.1
