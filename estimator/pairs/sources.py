@@ -33,6 +33,7 @@ from estimator.pairs.closure import (
     rate_closing_pairs,
 )
 from estimator.pairs.icp_pairs import IcpPairsConfig, IcpPairsReport, icp_loop_pairs
+from estimator.pairs.register import checked_pairs, registered_pairs, registration_diagnostics
 from estimator.pairs.types import LoopPairs, PairReport, PairSource, SourceReport
 
 if TYPE_CHECKING:
@@ -46,8 +47,21 @@ def track_pairs(survey: Survey, obs: Observations, config: FitConfig, given: np.
     """Pair source ``"track"``: dead reckoning of the DVL track (see the module doc) under the
     constant rate, or (``pairs.heading_model="quadratic"``) the linearly varying rate, that closes it."""
     rate = constant_rate_from_track(obs, config)
+    if config.pairs.track_matching == "register":
+        loop, reg = registered_pairs(obs, config, rate)
+        return loop, PairReport("track", details=registration_diagnostics(reg))
     points = quadratic_track(obs, config, rate) if config.pairs.heading_model == "quadratic" else None
-    return pairs_on_track(obs, config, rate, points=points), PairReport("track")
+    if config.pairs.track_matching != "checked":
+        return pairs_on_track(obs, config, rate, points=points), PairReport("track")
+    try:
+        nearest = pairs_on_track(obs, config, rate, points=points)
+    except EstimatorError as exc:   # no late sounding near the early track: register the passes
+        loop, reg = registered_pairs(obs, config, rate)
+        return loop, PairReport("track", details=registration_diagnostics(reg) | {
+            "track_matching": "register", "register_disagreement_m": None}, warnings=(
+            f"nearest-point track pairs failed ({exc}); pairs from the registered passes",))
+    loop, details = checked_pairs(obs, config, nearest, nearest.track_b_m, rate)
+    return loop, PairReport("track", details=details)
 
 
 def given_pairs(survey: Survey, obs: Observations, config: FitConfig, given: np.ndarray | None

@@ -28,6 +28,7 @@ class LoopPairs:
     source: str
     track_b_m: np.ndarray | None = None   # (n, 2) the DVL-only track the pairs were found on, m
     record_index: np.ndarray | None = None  # "survey" source: each pair's row in survey.loop_closure
+    matching: str = "nearest"  # "track" source: nearest points ("nearest") or registered passes ("register")
 
     @property
     def size(self) -> int:

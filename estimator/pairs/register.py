@@ -1,0 +1,193 @@
+"""Track pairs by registering the late pass onto the early pass: a rigid 2-D fit by arc-length lag.
+
+The nearest-point pairs of :func:`estimator.pairs.closure.pairs_on_track` are right only when the
+constant-rate track closes on the same ice. Under a varying rate (tidal and inertial wobble, a
+reversal) the best constant rate bends the track, and its late pass crosses the early pass on
+other ice, tens to hundreds of metres from the true partner. A heading error that accrues between
+the passes, however, moves the late pass nearly *rigidly*: over the overlap (a few minutes) the
+track's heading error changes by less than a degree, whatever it has reached. So the late pass is
+matched to the early pass up to a rigid motion (rotation φ, translation t), found from the track's
+own shape (the wall's bends, bays and corners at the vehicle's depth):
+
+1. The DVL-only sounding track (m, in b) under the rate of the closure search, resampled every
+   ``ds`` m of its arc length s (``ds`` the median spacing of the soundings).
+2. For each lag L (m) the late points at s ∈ [L, s_end] are paired with the early points at
+   s − L and fitted by the least-squares rigid motion (2-D Kabsch, :func:`rigid_fit`); L runs over
+   overlaps s_end − L from ``pairs.register_min_overlap_m`` to the early pass's length
+   (``pairs.early_fraction`` of s_end). The lag of the least RMS residual wins.
+3. The late soundings of that overlap, moved by the rigid motion, are projected onto the early
+   polyline (:func:`estimator.pairs.closure.project_onto_track`): the pairs, across the wall
+   (the fit weights a track pair across the wall only, so a slip along a straight wall, where
+   the lag is not determined, does no harm).
+
+The rate that closes the pairs best (mean squared gap, as the ``given`` source) starts the outer
+loop, and its track gives the wall direction at each pair (the across-wall weighting).
+
+Units: m, s, rad; positions in b (north/east axes at t_1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from estimator.errors import EstimatorError
+from estimator.frames import rotate
+from estimator.pairs.closure import pair_gaps, pairs_on_track, project_onto_track, rate_closing_pairs
+from estimator.pairs.tracks import constant_rate_track
+from estimator.pairs.types import LoopPairs
+
+if TYPE_CHECKING:
+    from estimator.config import FitConfig
+    from estimator.observations import Observations
+
+
+@dataclass(frozen=True)
+class Registration:
+    """The rigid motion x_early ≈ R(φ) x_late + t of the late overlap onto the early pass: the
+    lag ``lag_m`` (m of arc), ``overlap_m`` (m), ``phi_rad``, ``shift_m`` (2,), the RMS residual
+    ``rms_m`` and the RMS of the lags scanned (``scan_rms_m``, over ``scan_overlap_m``)."""
+
+    lag_m: float
+    overlap_m: float
+    phi_rad: float
+    shift_m: np.ndarray
+    rms_m: float
+    scan_overlap_m: np.ndarray
+    scan_rms_m: np.ndarray
+    scan_line_m: np.ndarray
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Late points (p, 2), m, moved onto the early pass."""
+        return rotate(np.full(points.shape[0], self.phi_rad), points) + self.shift_m[None, :]
+
+
+def arc_length(points: np.ndarray) -> np.ndarray:
+    """Cumulative chord length (n,) of the polyline ``points`` (n, 2), m, from 0."""
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+
+
+def rigid_fit(late: np.ndarray, early: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """The least-squares rigid motion ``early ≈ R(φ) late + t`` of paired points (p, 2), m (2-D
+    Kabsch: φ = atan2(Σ a×b, Σ a·b) over the centred points): (RMS residual m, φ rad, t m)."""
+    ca, cb = late.mean(axis=0), early.mean(axis=0)
+    a, b = late - ca, early - cb
+    phi = float(np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a * b)))
+    moved = rotate(np.full(a.shape[0], phi), a)
+    rms = float(np.sqrt(np.mean(np.sum((b - moved) ** 2, axis=1))))
+    return rms, phi, cb - rotate(np.array([phi]), ca[None, :])[0]
+
+
+def straightness(points: np.ndarray) -> float:
+    """RMS distance (m) of ``points`` (p, 2) to their least-squares straight line."""
+    centred = points - points.mean(axis=0)
+    return float(np.sqrt(np.linalg.eigvalsh(centred.T @ centred)[0] / max(points.shape[0], 1)))
+
+
+def register_passes(points: np.ndarray, config: FitConfig) -> Registration:
+    """The lag scan of the module doc on the sounding track ``points`` (n, 2), m."""
+    s = arc_length(points)
+    total = float(s[-1])
+    ds = float(np.median(np.diff(s)))
+    if not np.isfinite(ds) or ds <= 0:
+        raise EstimatorError("no loop-closure pairs found: the DVL track does not move")
+    ds = max(ds, total / 20000.0)   # at most 20 000 resampled points, to bound the scan's cost
+    grid = np.arange(0.0, total, ds)
+    res = np.column_stack([np.interp(grid, s, points[:, 0]), np.interp(grid, s, points[:, 1])])
+    lo = int(np.ceil(config.pairs.register_min_overlap_m / ds))
+    hi = int(np.floor(config.pairs.early_fraction * total / ds))
+    if hi < lo or lo < 3:
+        raise EstimatorError(
+            f"no loop-closure pairs found: the DVL track ({total:.0f} m) is too short for an overlap of "
+            f"FitConfig.pairs.register_min_overlap_m = {config.pairs.register_min_overlap_m} m within "
+            f"its early pass (pairs.early_fraction = {config.pairs.early_fraction})")
+    m = grid.size
+    overlaps = np.arange(lo, hi + 1)
+    rms = np.empty(overlaps.size)
+    line = np.empty(overlaps.size)
+    for i, size in enumerate(overlaps):   # late points m − size … m − 1 on early points 0 … size − 1
+        rms[i] = rigid_fit(res[m - size:], res[:size])[0]
+        line[i] = straightness(res[:size])
+    # the least RMS against the window's own bending (a short or straight window matches anywhere),
+    # among the windows matched within register_max_rms_m (else the least RMS)
+    score = np.where(rms <= config.pairs.register_max_rms_m, rms / np.maximum(line, 1e-12), np.inf)
+    best = int(np.argmin(score)) if np.isfinite(score).any() else int(np.argmin(rms))
+    size = int(overlaps[best])
+    value, phi, shift = rigid_fit(res[m - size:], res[:size])
+    return Registration(lag_m=float(grid[m - size]), overlap_m=size * ds, phi_rad=phi, shift_m=shift,
+                        rms_m=value, scan_overlap_m=overlaps * ds, scan_rms_m=rms, scan_line_m=line)
+
+
+def registered_pairs(obs: Observations, config: FitConfig, rate: float, source: str = "track",
+                     points: np.ndarray | None = None) -> tuple[LoopPairs, Registration]:
+    """Pairs of the late overlap on the early pass by registration (module doc), on the DVL-only
+    track ``points`` (n, 2), m (default: under the constant rate ``rate``, rad/s), and the
+    registration. Without ``points`` the pairs carry the constant rate that closes them best and its
+    track; with ``points`` (a re-pairing under a fitted heading) they carry ``rate`` and ``points``."""
+    given_track = points is not None
+    if points is None:
+        points = constant_rate_track(obs, rate)
+    reg = register_passes(points, config)
+    s = arc_length(points)
+    early = np.flatnonzero(s <= config.pairs.early_fraction * s[-1])
+    late = np.flatnonzero(s >= reg.lag_m)
+    if early.size < 2 or late.size < 1:
+        raise EstimatorError("no loop-closure pairs found: the registered overlap holds too few soundings")
+    k, j, alpha, dist = project_onto_track(points, early, late, reg.apply(points[late]),
+                                           config.pairs.max_distance_m)
+    if k.size == 0:
+        raise EstimatorError(
+            f"no loop-closure pairs found: no late sounding of the registered overlap "
+            f"({reg.overlap_m:.0f} m, RMS {reg.rms_m:.2f} m) lies within FitConfig.pairs.max_distance_m "
+            f"= {config.pairs.max_distance_m} m of the early track")
+    if k.size > config.pairs.max_count:
+        pick = np.unique(np.linspace(0, k.size - 1, config.pairs.max_count).round().astype(int))
+        k, j, alpha, dist = k[pick], j[pick], alpha[pick], dist[pick]
+    if given_track:
+        return LoopPairs(k=k, j=j, alpha=alpha, distance_m=dist, rate_rad_s=rate, source=source,
+                         track_b_m=points, matching="register"), reg
+    gaps = pair_gaps(obs, k, j, alpha)
+    closing = rate_closing_pairs(gaps, config, np.mean)
+    return LoopPairs(k=k, j=j, alpha=alpha, distance_m=gaps(closing)[0], rate_rad_s=closing, source=source,
+                     track_b_m=constant_rate_track(obs, closing), matching="register"), reg
+
+
+def registration_diagnostics(reg: Registration) -> dict[str, float]:
+    """The registration's figures for ``Estimate.diagnostics`` (flat, unit-suffixed)."""
+    return {"register_lag_m": reg.lag_m, "register_overlap_m": reg.overlap_m,
+            "register_phi_rad": reg.phi_rad, "register_rms_m": reg.rms_m}
+
+
+def repair_pairs(obs: Observations, config: FitConfig, loop: LoopPairs, points: np.ndarray) -> LoopPairs:
+    """The fit's re-pairing of ``loop`` on the DVL-only track ``points`` (n, 2), m, of a fitted
+    heading, the way ``loop`` was matched (``loop.matching``: ``"nearest"``,
+    :func:`estimator.pairs.closure.pairs_on_track`; ``"register"``, :func:`registered_pairs`);
+    ``loop.rate_rad_s`` is carried along."""
+    if loop.matching == "register":
+        return registered_pairs(obs, config, loop.rate_rad_s, points=points)[0]
+    return pairs_on_track(obs, config, loop.rate_rad_s, points=points)
+
+
+def lag_disagreement_m(points: np.ndarray, loop: LoopPairs, reg: Registration) -> float:
+    """How far (m of arc, median over the pairs) the pairs ``loop`` on the track ``points`` put
+    each late sounding from where the registration's lag puts it: |s_k − s(j, α) − L|."""
+    s = arc_length(points)
+    partner = (1 - loop.alpha) * s[loop.j] + loop.alpha * s[loop.j + 1]
+    return float(np.median(np.abs(s[loop.k] - partner - reg.lag_m)))
+
+
+def checked_pairs(obs: Observations, config: FitConfig, nearest: LoopPairs, points: np.ndarray,
+                  rate: float) -> tuple[LoopPairs, dict]:
+    """``pairs.track_matching = "checked"``: the nearest-point pairs ``nearest`` (found on the
+    track ``points`` under the closure search's heading, ``rate`` rad/s) unless the registration
+    of the passes (:func:`register_passes`) puts the late pass further along the wall than
+    ``pairs.max_distance_m`` (the tolerance of a pair) from where they put it: then the
+    registered pairs. Two pairings of different kinds that agree are kept as they were."""
+    reg = register_passes(points, config)
+    disagreement = lag_disagreement_m(points, nearest, reg)
+    details = {**registration_diagnostics(reg), "register_disagreement_m": disagreement}
+    if disagreement <= config.pairs.max_distance_m:
+        return nearest, details | {"track_matching": "nearest"}
+    return registered_pairs(obs, config, rate)[0], details | {"track_matching": "register"}
