@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 from estimator.errors import EstimatorError
 from estimator.frames import rotate
@@ -114,10 +115,23 @@ def register_passes(points: np.ndarray, config: FitConfig) -> Registration:
     # among the windows matched within register_max_rms_m (else the least RMS)
     score = np.where(rms <= config.pairs.register_max_rms_m, rms / np.maximum(line, 1e-12), np.inf)
     best = int(np.argmin(score)) if np.isfinite(score).any() else int(np.argmin(rms))
-    size = int(overlaps[best])
-    value, phi, shift = rigid_fit(res[m - size:], res[:size])
-    return Registration(lag_m=float(grid[m - size]), overlap_m=size * ds, phi_rad=phi, shift_m=shift,
-                        rms_m=value, scan_overlap_m=overlaps * ds, scan_rms_m=rms, scan_line_m=line)
+    # the lag refined between the grid's neighbours: the late grid points from L on, paired with
+    # the early track interpolated at s − L (the RMS is smooth in L there; the grid's step is a
+    # sounding spacing, a slip along the wall of up to half of it)
+    lag0 = float(grid[m - int(overlaps[best])])
+
+    def fit_at(lag: float) -> tuple[float, float, np.ndarray]:
+        late = grid >= lag
+        early = np.column_stack([np.interp(grid[late] - lag, s, points[:, 0]),
+                                 np.interp(grid[late] - lag, s, points[:, 1])])
+        return rigid_fit(res[late], early)
+
+    found = minimize_scalar(lambda lag: fit_at(lag)[0], bounds=(lag0 - ds, lag0 + ds), method="bounded",
+                            options={"xatol": 1e-3 * ds})
+    lag = float(found.x) if found.fun <= fit_at(lag0)[0] else lag0
+    value, phi, shift = fit_at(lag)
+    return Registration(lag_m=lag, overlap_m=total - lag, phi_rad=phi, shift_m=shift, rms_m=value,
+                        scan_overlap_m=overlaps * ds, scan_rms_m=rms, scan_line_m=line)
 
 
 def registered_pairs(obs: Observations, config: FitConfig, rate: float, source: str = "track",
