@@ -194,26 +194,20 @@ class PairsConfig:
     heading_model: str = "constant"  # the pairing heading: "constant" or "quadratic" rate
     refine_iterations: int = 1
     icp_track: str = "dvl"  # the "icp" source's seed motion: "dvl" (DVL track) or "ins" (INS poses only)
-    track_matching: str = "nearest"  # "track" pairs: "nearest" point or "register" the passes
-    register_min_overlap_m: float = 20.0  # "register": the shortest overlap scanned, m
-    register_max_rms_m: float = 2.5  # "register": the largest RMS of a rigid match accepted, m
+    track_matching: str = "nearest"  # "track": "nearest", "register" or "checked" (estimator.pairs.register)
 
     def __post_init__(self) -> None:
         _choice(self, "source", PAIR_SOURCE_NAMES)
         _choice(self, "icp_track", ("dvl", "ins"))
         _choice(self, "track_matching", ("nearest", "register", "checked"))
-        _positive(self, "register_min_overlap_m")
-        _positive(self, "register_max_rms_m")
-        _positive(self, "rate_bound_rad_s")
-        _integer(self, "rate_grid", 3)
+        for name in ("rate_bound_rad_s", "max_distance_m", "cap_m"):
+            _positive(self, name)
+        for name, low in (("rate_grid", 3), ("max_count", 1), ("refine_iterations", 0)):
+            _integer(self, name, low)
         for name in ("early_fraction", "late_fraction"):
             if not _is_number(getattr(self, name)) or not 0 < getattr(self, name) < 1:
                 _fail(self, name, "must be a fraction in (0, 1)")
-        _positive(self, "max_distance_m")
-        _positive(self, "cap_m")
-        _integer(self, "max_count", 1)
         _choice(self, "heading_model", ("constant", "quadratic"))
-        _integer(self, "refine_iterations", 0)
 
 
 @dataclass(frozen=True)

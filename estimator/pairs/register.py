@@ -13,7 +13,7 @@ own shape (the wall's bends, bays and corners at the vehicle's depth):
    ``ds`` m of its arc length s (``ds`` the median spacing of the soundings).
 2. For each lag L (m) the late points at s ∈ [L, s_end] are paired with the early points at
    s − L and fitted by the least-squares rigid motion (2-D Kabsch, :func:`rigid_fit`); L runs over
-   overlaps s_end − L from ``pairs.register_min_overlap_m`` to the early pass's length
+   overlaps s_end − L from :data:`MIN_OVERLAP_M` to the early pass's length
    (``pairs.early_fraction`` of s_end). The lag of the least RMS residual wins.
 3. The late soundings of that overlap, moved by the rigid motion, are projected onto the early
    polyline (:func:`estimator.pairs.closure.project_onto_track`): the pairs, across the wall
@@ -43,6 +43,14 @@ from estimator.pairs.types import LoopPairs
 if TYPE_CHECKING:
     from estimator.config import FitConfig
     from estimator.observations import Observations
+
+#: The shortest overlap (m) the lag scan tries: a few sounding spacings and a fraction of a stand-off,
+#: below which any two stretches of wall match.
+MIN_OVERLAP_M = 20.0
+#: The largest RMS (m) of a rigid match of the passes that counts as the same ice; measured at the
+#: true lag 0.03–1.3 m on typical-like surveys (wall seen from different stand-offs, Janus beams),
+#: and ≥ 9 m where a long window matched a bend of other ice.
+MAX_RMS_M = 2.5
 
 
 @dataclass(frozen=True)
@@ -97,13 +105,13 @@ def register_passes(points: np.ndarray, config: FitConfig) -> Registration:
     ds = max(ds, total / 20000.0)   # at most 20 000 resampled points, to bound the scan's cost
     grid = np.arange(0.0, total, ds)
     res = np.column_stack([np.interp(grid, s, points[:, 0]), np.interp(grid, s, points[:, 1])])
-    lo = int(np.ceil(config.pairs.register_min_overlap_m / ds))
+    lo = max(int(np.ceil(MIN_OVERLAP_M / ds)), 3)   # (a rigid fit needs 3 points)
     hi = int(np.floor(config.pairs.early_fraction * total / ds))
-    if hi < lo or lo < 3:
+    if hi < lo:
         raise EstimatorError(
             f"no loop-closure pairs found: the DVL track ({total:.0f} m) is too short for an overlap of "
-            f"FitConfig.pairs.register_min_overlap_m = {config.pairs.register_min_overlap_m} m within "
-            f"its early pass (pairs.early_fraction = {config.pairs.early_fraction})")
+            f"{lo * ds:.0f} m (estimator.pairs.register.MIN_OVERLAP_M = {MIN_OVERLAP_M} m, 3 soundings) "
+            f"within its early pass (pairs.early_fraction = {config.pairs.early_fraction})")
     m = grid.size
     overlaps = np.arange(lo, hi + 1)
     rms = np.empty(overlaps.size)
@@ -112,8 +120,8 @@ def register_passes(points: np.ndarray, config: FitConfig) -> Registration:
         rms[i] = rigid_fit(res[m - size:], res[:size])[0]
         line[i] = straightness(res[:size])
     # the least RMS against the window's own bending (a short or straight window matches anywhere),
-    # among the windows matched within register_max_rms_m (else the least RMS)
-    score = np.where(rms <= config.pairs.register_max_rms_m, rms / np.maximum(line, 1e-12), np.inf)
+    # among the windows matched within MAX_RMS_M (else the least RMS)
+    score = np.where(rms <= MAX_RMS_M, rms / np.maximum(line, 1e-12), np.inf)
     best = int(np.argmin(score)) if np.isfinite(score).any() else int(np.argmin(rms))
     # the lag refined between the grid's neighbours: the late grid points from L on, paired with
     # the early track interpolated at s − L (the RMS is smooth in L there; the grid's step is a
