@@ -8,7 +8,9 @@ Every source is a callable ``source(survey, obs, config, given) -> (LoopPairs, r
 - ``"track"``: no truth needed. Dead-reckon the ice-relative sounding track from the DVL alone
   (Eq. 10, corrected) under a constant-rate heading ψ = ω (t − t_1), choose ω to close the track
   best, then pair every late sounding near the early track with the closest point of the early
-  polyline (:mod:`estimator.pairs.closure`).
+  polyline (:mod:`estimator.pairs.closure`); or (``pairs.track_matching = "register"``, or
+  ``"checked"`` when the two disagree) register the late pass onto the early one by a rigid motion
+  found from the wall's shape (:mod:`estimator.pairs.register`).
 - ``"given"``: the caller's pairs; ω is still fitted to them, to start the outer loop.
 - ``"survey"``: the survey's own loop-closure record (a place-recognition front end's detections).
 - ``"icp"``: the multibeam swaths of the two passes aligned (:mod:`estimator.pairs.icp_pairs`);
@@ -45,7 +47,8 @@ if TYPE_CHECKING:
 def track_pairs(survey: Survey, obs: Observations, config: FitConfig, given: np.ndarray | None = None
                 ) -> tuple[LoopPairs, PairReport]:
     """Pair source ``"track"``: dead reckoning of the DVL track (see the module doc) under the
-    constant rate, or (``pairs.heading_model="quadratic"``) the linearly varying rate, that closes it."""
+    constant rate, or (``pairs.heading_model="quadratic"``) the linearly varying rate, that closes it;
+    nearest-point pairs, or registered ones (``pairs.track_matching``)."""
     rate = constant_rate_from_track(obs, config)
     if config.pairs.track_matching == "register":
         loop, reg = registered_pairs(obs, config, rate)
