@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+import scipy.fft as sp_fft
 from scipy.optimize import minimize_scalar
 
 from estimator.errors import EstimatorError
@@ -95,6 +96,39 @@ def straightness(points: np.ndarray) -> float:
     return float(np.sqrt(np.linalg.eigvalsh(centred.T @ centred)[0] / max(points.shape[0], 1)))
 
 
+def window_fits(x: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each window size w of ``sizes``: the RMS residual (m) of :func:`rigid_fit` of the last w
+    points of ``x`` (m, 2) onto its first w (late point m − w + i on early point i), and the
+    :func:`straightness` of the first w, all at once. The fit's sums are prefix sums and, for the
+    cross terms Σ x[m − w + i]_p x[i]_q, one cross-correlation (zero-padded FFT) per axis pair;
+    the least squared residual of a rigid 2-D fit is Σ|a|² + Σ|b|² − 2 |(Σ a·b, Σ a×b)| over the
+    centred points."""
+    m = x.shape[0]
+    size = sp_fft.next_fast_len(2 * m, real=True)   # zero-padded: no wrap-around for lags 0 … m − 1
+    spectra = [sp_fft.rfft(x[:, p], size) for p in (0, 1)]
+    w = sizes.astype(np.float64)
+    csum = np.vstack([np.zeros(2), np.cumsum(x, axis=0)])
+    csq = np.concatenate([[0.0], np.cumsum(np.sum(x * x, axis=1))])
+    first, first_sq = csum[sizes], csq[sizes]                         # Σ over the first w
+    last, last_sq = csum[m] - csum[m - sizes], csq[m] - csq[m - sizes]  # Σ over the last w
+
+    def cross(p: int, q: int) -> np.ndarray:   # Σ_i x[m − w + i, p] x[i, q]: lag k = m − w
+        return sp_fft.irfft(spectra[p] * np.conj(spectra[q]), size)[m - sizes]
+
+    dot = cross(0, 0) + cross(1, 1) - np.sum(last * first, axis=1) / w
+    det = cross(0, 1) - cross(1, 0) - (last[:, 0] * first[:, 1] - last[:, 1] * first[:, 0]) / w
+    spread = (last_sq - np.sum(last**2, axis=1) / w) + (first_sq - np.sum(first**2, axis=1) / w)
+    rms = np.sqrt(np.maximum(spread - 2 * np.hypot(dot, det), 0.0) / w)
+    # the first w points' scatter matrix, its least eigenvalue: the straight line's residual
+    cxy = np.vstack([np.zeros(3), np.cumsum(np.column_stack([x[:, 0] ** 2, x[:, 1] ** 2,
+                                                             x[:, 0] * x[:, 1]]), axis=0)])[sizes]
+    sxx = cxy[:, 0] - first[:, 0] ** 2 / w
+    syy = cxy[:, 1] - first[:, 1] ** 2 / w
+    sxy = cxy[:, 2] - first[:, 0] * first[:, 1] / w
+    least = 0.5 * (sxx + syy) - np.hypot(0.5 * (sxx - syy), sxy)
+    return rms, np.sqrt(np.maximum(least, 0.0) / w)
+
+
 def register_passes(points: np.ndarray, config: FitConfig) -> Registration:
     """The lag scan of the module doc on the sounding track ``points`` (n, 2), m."""
     s = arc_length(points)
@@ -114,11 +148,7 @@ def register_passes(points: np.ndarray, config: FitConfig) -> Registration:
             f"within its early pass (pairs.early_fraction = {config.pairs.early_fraction})")
     m = grid.size
     overlaps = np.arange(lo, hi + 1)
-    rms = np.empty(overlaps.size)
-    line = np.empty(overlaps.size)
-    for i, size in enumerate(overlaps):   # late points m − size … m − 1 on early points 0 … size − 1
-        rms[i] = rigid_fit(res[m - size:], res[:size])[0]
-        line[i] = straightness(res[:size])
+    rms, line = window_fits(res - res.mean(axis=0), overlaps)
     # the least RMS against the window's own bending (a short or straight window matches anywhere),
     # among the windows matched within MAX_RMS_M (else the least RMS)
     score = np.where(rms <= MAX_RMS_M, rms / np.maximum(line, 1e-12), np.inf)
@@ -143,7 +173,8 @@ def register_passes(points: np.ndarray, config: FitConfig) -> Registration:
 
 
 def registered_pairs(obs: Observations, config: FitConfig, rate: float, source: str = "track",
-                     points: np.ndarray | None = None) -> tuple[LoopPairs, Registration]:
+                     points: np.ndarray | None = None, reg: Registration | None = None
+                     ) -> tuple[LoopPairs, Registration]:
     """Pairs of the late overlap on the early pass by registration (module doc), on the DVL-only
     track ``points`` (n, 2), m (default: under the constant rate ``rate``, rad/s), and the
     registration. Without ``points`` the pairs carry the constant rate that closes them best and its
@@ -151,7 +182,7 @@ def registered_pairs(obs: Observations, config: FitConfig, rate: float, source: 
     given_track = points is not None
     if points is None:
         points = constant_rate_track(obs, rate)
-    reg = register_passes(points, config)
+    reg = register_passes(points, config) if reg is None else reg
     s = arc_length(points)
     early = np.flatnonzero(s <= config.pairs.early_fraction * s[-1])
     late = np.flatnonzero(s >= reg.lag_m)
@@ -212,4 +243,6 @@ def checked_pairs(obs: Observations, config: FitConfig, nearest: LoopPairs, poin
     details = {**registration_diagnostics(reg), "register_disagreement_m": disagreement}
     if disagreement <= config.pairs.max_distance_m:
         return nearest, details | {"track_matching": "nearest"}
-    return registered_pairs(obs, config, rate)[0], details | {"track_matching": "register"}
+    same_track = config.pairs.heading_model == "constant"   # ``points``: the constant-rate track
+    return (registered_pairs(obs, config, rate, reg=reg if same_track else None)[0],
+            details | {"track_matching": "register"})
