@@ -129,8 +129,11 @@ def window_fits(x: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return rms, np.sqrt(np.maximum(least, 0.0) / w)
 
 
-def register_passes(points: np.ndarray, config: FitConfig) -> Registration:
-    """The lag scan of the module doc on the sounding track ``points`` (n, 2), m."""
+def register_passes(points: np.ndarray, config: FitConfig, near_lag_m: float | None = None
+                    ) -> Registration:
+    """The lag scan of the module doc on the sounding track ``points`` (n, 2), m; with
+    ``near_lag_m``, only over the lags within ``pairs.max_distance_m`` of it (a re-pairing keeps
+    the overlap it had and refines it)."""
     s = arc_length(points)
     total = float(s[-1])
     ds = float(np.median(np.diff(s)))
@@ -148,6 +151,11 @@ def register_passes(points: np.ndarray, config: FitConfig) -> Registration:
             f"within its early pass (pairs.early_fraction = {config.pairs.early_fraction})")
     m = grid.size
     overlaps = np.arange(lo, hi + 1)
+    if near_lag_m is not None:
+        overlaps = overlaps[np.abs(grid[m - overlaps] - near_lag_m) <= config.pairs.max_distance_m]
+        if overlaps.size == 0:
+            raise EstimatorError(f"no loop-closure pairs found: the lag {near_lag_m:.0f} m lies outside "
+                                 "the overlaps the track can hold")
     rms, line = window_fits(res - res.mean(axis=0), overlaps)
     # the least RMS against the window's own bending (a short or straight window matches anywhere),
     # among the windows matched within MAX_RMS_M (else the least RMS)
@@ -173,8 +181,8 @@ def register_passes(points: np.ndarray, config: FitConfig) -> Registration:
 
 
 def registered_pairs(obs: Observations, config: FitConfig, rate: float, source: str = "track",
-                     points: np.ndarray | None = None, reg: Registration | None = None
-                     ) -> tuple[LoopPairs, Registration]:
+                     points: np.ndarray | None = None, reg: Registration | None = None,
+                     near_lag_m: float | None = None) -> tuple[LoopPairs, Registration]:
     """Pairs of the late overlap on the early pass by registration (module doc), on the DVL-only
     track ``points`` (n, 2), m (default: under the constant rate ``rate``, rad/s), and the
     registration. Without ``points`` the pairs carry the constant rate that closes them best and its
@@ -182,7 +190,7 @@ def registered_pairs(obs: Observations, config: FitConfig, rate: float, source: 
     given_track = points is not None
     if points is None:
         points = constant_rate_track(obs, rate)
-    reg = register_passes(points, config) if reg is None else reg
+    reg = register_passes(points, config, near_lag_m) if reg is None else reg
     s = arc_length(points)
     early = np.flatnonzero(s <= config.pairs.early_fraction * s[-1])
     late = np.flatnonzero(s >= reg.lag_m)
@@ -217,9 +225,14 @@ def repair_pairs(obs: Observations, config: FitConfig, loop: LoopPairs, points: 
     """The fit's re-pairing of ``loop`` on the DVL-only track ``points`` (n, 2), m, of a fitted
     heading, the way ``loop`` was matched (``loop.matching``: ``"nearest"``,
     :func:`estimator.pairs.closure.pairs_on_track`; ``"register"``, :func:`registered_pairs`);
-    ``loop.rate_rad_s`` is carried along."""
-    if loop.matching == "register":
-        return registered_pairs(obs, config, loop.rate_rad_s, points=points)[0]
+    ``loop.rate_rad_s`` is carried along. Registered pairs are registered again only near the lag
+    they have on the new track: a heading that closes the track better need not be right (the
+    heading fitted without loop closure can be tens of degrees off), and a free scan on its track
+    can match other ice."""
+    if loop.matching == "register":   # registered again near the lag the pairs have on this track
+        s = arc_length(points)
+        lag = float(np.median(s[loop.k] - ((1 - loop.alpha) * s[loop.j] + loop.alpha * s[loop.j + 1])))
+        return registered_pairs(obs, config, loop.rate_rad_s, points=points, near_lag_m=lag)[0]
     return pairs_on_track(obs, config, loop.rate_rad_s, points=points)
 
 
