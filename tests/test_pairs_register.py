@@ -81,6 +81,11 @@ def test_the_lag_of_a_rotated_and_shifted_late_pass_is_found():
     assert reg.lag_m == pytest.approx(loop_length, abs=0.5 * spacing)
     assert reg.phi_rad == pytest.approx(-0.3, abs=1e-3)
     assert reg.rms_m < 0.05 * spacing
+    # a re-pairing scans only near the lag it had: the same lag from near it, a refusal far from it
+    near = register_passes(wall, _config("register"), near_lag_m=loop_length + 5.0)
+    assert near.lag_m == pytest.approx(reg.lag_m, abs=1e-6)
+    with pytest.raises(EstimatorError, match="lies outside"):
+        register_passes(wall, _config("register"), near_lag_m=100.0)
 
 
 @pytest.mark.parametrize("amp", [4e-4, 8e-4])
