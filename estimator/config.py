@@ -58,7 +58,7 @@ from estimator.errors import EstimatorError
 
 OBJECTIVES = ("A1", "A2", "A3", "A4", "A5")
 # the names PairsConfig.source accepts: "auto" and the pair sources of estimator.pairs.sources.PAIR_SOURCES
-PAIR_SOURCE_NAMES = ("auto", "track", "given", "icp", "survey")
+PAIR_SOURCE_NAMES = ("auto", "track", "given", "icp", "survey", "passes")
 
 
 class ConfigError(EstimatorError):

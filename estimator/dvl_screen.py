@@ -184,7 +184,8 @@ def bridge_sigma_m(t_s: np.ndarray, vel_v_m_s: np.ndarray, duration_s: float, na
     for t0 in starts:
         t1 = t0 + duration_s
         inside = (t >= t0) & (t <= t1)
-        if inside.sum() < 3:
+        flanks = ((t >= t0 - flank) & (t <= t0)) | ((t >= t1) & (t <= t1 + flank))
+        if inside.sum() < 3 or (nav is not None and flanks.sum() < 2):  # e.g. a flank in another gap
             continue
         ti, qi = t[inside], q[inside][:, :2]
         if nav is None:

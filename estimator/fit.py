@@ -26,7 +26,8 @@ from estimator.frames import rotate
 from estimator.io import Survey
 from estimator.observations import Observations, build_observations
 from estimator.outer import HeadingSearch, outer_search
-from estimator.pairs.closure import closure_objective, pairs_on_track
+from estimator.pairs import passes as several_loops
+from estimator.pairs.closure import closure_objective
 from estimator.pairs.sources import find_pairs
 from estimator.pairs.tracks import sounding_track
 from estimator.pairs.types import LoopPairs, PairSource, SourceReport
@@ -167,7 +168,7 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
     else:
         c0 = rate0 * (psi_basis.greville_s()[1:] - obs.t_s[0])
     solves, refinements, notes = 0, 0, []
-    refine = (loop is not None and loop.source == "track" and "A4" in config.objectives
+    refine = (loop is not None and loop.source in several_loops.REPAIRED and "A4" in config.objectives
               and config.pairs.refine_iterations > 0)
     if refine and {"A2", "A3"} & set(config.objectives):
         # Pairs from a constant-rate track can be off when the rate varies. Fit the heading without
@@ -354,7 +355,7 @@ def _repair(obs, config, loop, problem, search, c_free, weights):
     if closure_objective(obs, config, loop.rate_rad_s, points=points) >= current:
         return loop, problem, search, None
     try:
-        new = pairs_on_track(obs, config, loop.rate_rad_s, points=points)
+        new = several_loops.pairing(loop.source)(obs, config, loop.rate_rad_s, points=points)
     except EstimatorError:
         return loop, problem, search, None
     if new.k.size == loop.k.size and np.all(new.k == loop.k) and np.all(new.j == loop.j) \
@@ -449,7 +450,7 @@ def _fit_known_heading(survey: Survey, config: FitConfig, pairs, heading, start:
     if loop is not None and loop.source.startswith("track"):       # pair on the track of this heading
         points = sounding_track(obs, psi, rate, search.integrator)
         try:
-            new = pairs_on_track(obs, config, loop.rate_rad_s, points=points)
+            new = several_loops.pairing(loop.source)(obs, config, loop.rate_rad_s, points=points)
             loop = new
             problem = dataclasses.replace(problem, **_pair_rows(new, weights))
             search = search.with_problem(problem)

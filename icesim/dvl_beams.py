@@ -153,7 +153,7 @@ def simulate_beam_dvl(cfg: Dvl, mission: MissionPath, motion: IcebergMotion, mes
                       side: str = "starboard", caster: RayCaster | None = None) -> BeamDvlResult:
     """DVL pings at ``cfg.rate_hz``, beam by beam (see the module docstring). Raises RayMissError
     when the true look axis finds no ice within max_range_m."""
-    t = ping_times(cfg.rate_hz, mission.duration_s)
+    t = mission.sensing(ping_times(cfg.rate_hz, mission.duration_s))  # none while it surfaces
     st = VehicleState.at(t, mission, motion)
     caster = RayCaster(mesh) if caster is None else caster
     r_vd = misalignment_rotation(cfg)

@@ -51,6 +51,16 @@ class MissionPath:
     def vel_b_m_s(self, t_s: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def sensing(self, t_s: np.ndarray) -> np.ndarray:
+        """The ping times among ``t_s`` at which the sensors log (all of them; a mission that
+        surfaces, :class:`icesim.mission_loops.MultiLoopMission`, drops its surfacings)."""
+        return t_s
+
+    @property
+    def surface_fix_times_s(self) -> np.ndarray:
+        """GPS fixes between the start and the end (none; see :mod:`icesim.mission_loops`), s."""
+        return np.zeros(0)
+
     def yaw_b_rad(self, t_s: np.ndarray) -> np.ndarray:
         """Direction of travel in b (horizontal tangent), radians, in [−π, π)."""
         v = self.vel_b_m_s(t_s)

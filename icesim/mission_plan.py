@@ -49,6 +49,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from icesim.keel_slices import KeelSlicer, section_polygon
 from icesim.mission import Loop, Mission, MissionPath
+from icesim.mission_loops import MultiLoopMission
 from icesim.motion import Variation
 from icesim.scenario import Scenario, ScenarioError
 from icesim.shapes import outline_xy
@@ -238,10 +239,14 @@ def plan_mission(sc: Scenario, outline: shapely.Polygon, mesh: trimesh.Trimesh,
     the "mission" stream (drawn from only when something varies)."""
     veh = sc.vehicle
     depth_lo, depth_hi = veh.span("depth")
+    if veh.loop_depths_m:  # several loops at their own depths (icesim.mission_loops)
+        depth_lo, depth_hi = min(veh.loop_depths_m), max(veh.loop_depths_m)
     if depth_hi >= sc.iceberg.draft_m:
         raise ScenarioError(f"scenario key 'vehicle.depth_range_m' = {list(veh.depth_range_m)}: must stay "
                             f"shallower than the keel draft {sc.iceberg.draft_m} m")
     ref = envelope(outline, mesh, depth_lo, depth_hi)
+    if veh.loops > 1 or veh.loop_depths_m:
+        return MultiLoopMission.plan(Mission.from_outline(ref, veh, sc.nav.rate_hz), veh, sc.nav.rate_hz)
     if not veh.varies:
         return Mission.from_outline(ref, veh, sc.nav.rate_hz)
     d_rng, z_rng, v_rng = rng.spawn(3)

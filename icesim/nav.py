@@ -301,11 +301,15 @@ def nav_error(nav: Nav, t_s: np.ndarray, vel_ned_m_s: np.ndarray, rpy_rad: np.nd
 
 def make_nav_record(t_s: np.ndarray, true_pos_ned_m: np.ndarray, true_vel_ned_m_s: np.ndarray,
                     rpy_rad: np.ndarray, error: NavError, drift_fraction: float | None,
-                    stated: StatedNav | None = None) -> NavRecord:
+                    stated: StatedNav | None = None, surface_fix_t_s: np.ndarray | None = None) -> NavRecord:
     """The recorded navigation: back-smoothed position and velocity, raw position, exact fixes,
     the recorded attitude ``rpy_rad`` as given (see :func:`recorded_attitude`). The record states
-    ``stated`` (nominal figures); without it only ``drift_fraction``."""
+    ``stated`` (nominal figures); without it only ``drift_fraction``. ``surface_fix_t_s``: more
+    exact GPS fixes between the start and the end (surfacings, on the nav clock; none: as always)."""
     stated = StatedNav(drift_fraction=drift_fraction) if stated is None else stated
+    if surface_fix_t_s is not None and len(surface_fix_t_s):
+        return _piecewise_record(t_s, true_pos_ned_m, true_vel_ned_m_s, rpy_rad, error, stated,
+                                 np.asarray(surface_fix_t_s, dtype=float))
     big_t = t_s[-1] - t_s[0]
     end = error.end_error_ned_m
     frac = ((t_s - t_s[0]) / big_t)[:, None]
@@ -319,3 +323,21 @@ def make_nav_record(t_s: np.ndarray, true_pos_ned_m: np.ndarray, true_vel_ned_m_
         gps_pos_ned_m=np.stack([true_pos_ned_m[0], true_pos_ned_m[-1]]),
         **dataclasses.asdict(stated),  # the stated figures, one NavRecord field each
     )
+
+
+def _piecewise_record(t_s, true_pos_ned_m, true_vel_ned_m_s, rpy_rad, error: NavError, stated: StatedNav,
+                      fix_t_s: np.ndarray) -> NavRecord:
+    """:func:`make_nav_record` with GPS fixes at t_0, every ``fix_t_s`` and t_n: the back-smoothing
+    e_s(t) = e(t) − ℓ(t), ℓ the piecewise-linear interpolation of the raw error e between the
+    fixes (zero at every fix; with the two end fixes only it is (t/T) e(T), as always)."""
+    idx = np.unique(np.concatenate([[0], np.searchsorted(t_s, fix_t_s - 1e-9), [t_s.size - 1]]))
+    knot_t, knot_e = t_s[idx], error.pos_err_ned_m[idx]
+    line = np.column_stack([np.interp(t_s, knot_t, knot_e[:, a]) for a in range(3)])
+    pos_s = true_pos_ned_m + error.pos_err_ned_m - line
+    pos_s[idx] = true_pos_ned_m[idx]
+    seg = np.clip(np.searchsorted(knot_t, t_s, side="right") - 1, 0, knot_t.size - 2)
+    slope = np.diff(knot_e, axis=0) / np.diff(knot_t)[:, None]
+    return NavRecord(
+        t_s=t_s, pos_ned_m=pos_s, vel_ned_m_s=true_vel_ned_m_s + error.vel_err_ned_m_s - slope[seg],
+        rpy_rad=rpy_rad, pos_raw_ned_m=true_pos_ned_m + error.pos_err_ned_m,
+        gps_t_s=knot_t.copy(), gps_pos_ned_m=true_pos_ned_m[idx].copy(), **dataclasses.asdict(stated))

@@ -134,6 +134,10 @@ class Scenario:
         if self.vehicle.depth_range_m[1] >= self.iceberg.draft_m:
             fail("vehicle.depth_range_m", list(self.vehicle.depth_range_m),
                   f"must stay shallower than the keel draft {self.iceberg.draft_m} m")
+        for i, z in enumerate(self.vehicle.loop_depths_m):
+            if z >= self.iceberg.draft_m:
+                fail(f"vehicle.loop_depths_m[{i}]", z,
+                     f"must be shallower than the keel draft {self.iceberg.draft_m} m")
 
     # ---- dict / TOML -------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -189,7 +193,8 @@ def _nest(overrides: Mapping[str, Any]) -> dict[str, Any]:
     return nested
 
 
-_LIST_KEYS = frozenset({"faults.dvl_dropout_start_s"})  # variable-length lists; other tuples are pairs
+# variable-length lists; other tuples are pairs
+_LIST_KEYS = frozenset({"faults.dvl_dropout_start_s", "vehicle.loop_depths_m"})
 
 
 def _coerce(key: str, value: Any, template: Any) -> Any:

@@ -62,3 +62,20 @@ def check_unit_interval(section: str, obj: Any, *names: str) -> None:
 def check_finite_number(key: str, value: Any) -> None:
     if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
         fail(key, value, "must be a finite number")
+
+
+def check_loops(vehicle: Any) -> None:
+    """The several-loop keys of ``[vehicle]`` (:mod:`icesim.mission_loops`)."""
+    check_positive("vehicle", vehicle, "surface_duration_s", allow_zero=True)
+    check_bool("vehicle", vehicle, "surface_between_loops")
+    loops, depths = vehicle.loops, vehicle.loop_depths_m
+    if not isinstance(loops, int) or isinstance(loops, bool) or loops < 1:
+        fail("vehicle.loops", loops, "must be an integer >= 1")
+    if not isinstance(depths, tuple) or len(depths) not in (0, loops):
+        fail("vehicle.loop_depths_m", depths, f"must be [] or {loops} depths (m), one per loop")
+    for i, z in enumerate(depths):
+        if not isinstance(z, int | float) or isinstance(z, bool) or not math.isfinite(z) or z <= 0:
+            fail(f"vehicle.loop_depths_m[{i}]", z, "must be a finite depth > 0 (m)")
+    if (loops > 1 or depths) and vehicle.varies:
+        fail("vehicle.loops", loops, "several loops need a constant stand-off, depth and speed (every "
+             "vehicle.*_range key [0, 0])")

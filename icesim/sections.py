@@ -21,6 +21,7 @@ from icesim.section_checks import ScenarioError as ScenarioError  # the sections
 from icesim.section_checks import (
     check_bool,
     check_fraction,
+    check_loops,
     check_positive,
     check_range,
     check_unit_interval,
@@ -223,7 +224,8 @@ class Vehicle:
     (the default) keeps the value constant at ``standoff_m`` / ``depth_m`` / ``speed_m_s``; any
     other pair makes it vary smoothly inside [lo, hi] along the mission, as a mean of two
     sinusoids with periods drawn per seed from ``variation_period_range_s`` (default 600–1800 s).
-    The vehicle stays level (roll = pitch = 0) also while it changes depth.
+    The vehicle stays level (roll = pitch = 0) also while it changes depth. ``loops``,
+    ``loop_depths_m``, ``surface_between_loops``, ``surface_duration_s``: :mod:`icesim.mission_loops`.
     """
 
     speed_m_s: float = 1.5
@@ -235,9 +237,15 @@ class Vehicle:
     depth_range_m: tuple[float, float] = (0.0, 0.0)
     speed_range_m_s: tuple[float, float] = (0.0, 0.0)
     variation_period_range_s: tuple[float, float] = (600.0, 1800.0)
+    # several loops (icesim.mission_loops): circuits, their depths ((): all at depth_m), surfacing
+    loops: int = 1
+    loop_depths_m: tuple[float, ...] = ()
+    surface_between_loops: bool = False
+    surface_duration_s: float = 300.0
 
     def __post_init__(self) -> None:
         check_positive("vehicle", self, "speed_m_s", "standoff_m", "depth_m")
+        check_loops(self)
         check_positive("vehicle", self, "overlap_m", allow_zero=True)
         if self.side not in ("starboard", "port"):
             fail("vehicle.side", self.side, "must be 'starboard' or 'port'")

@@ -133,7 +133,7 @@ def dvl_ranges(mesh: trimesh.Trimesh, mission: MissionPath, pos_b_m: np.ndarray,
 def simulate_dvl(cfg: Dvl, mission: MissionPath, motion: IcebergMotion, mesh: trimesh.Trimesh,
                  rng: np.random.Generator, noise: bool) -> DvlResult:
     """DVL pings at ``cfg.rate_hz`` (see the module docstring). Raises RayMissError on a miss."""
-    t = ping_times(cfg.rate_hz, mission.duration_s)
+    t = mission.sensing(ping_times(cfg.rate_hz, mission.duration_s))  # none while it surfaces
     st = VehicleState.at(t, mission, motion)
     side = mission.side_sign
     d_b = side * np.column_stack([-np.sin(st.yaw_b_rad), np.cos(st.yaw_b_rad)])
@@ -237,7 +237,7 @@ def _beam_ranges(seg: np.ndarray, angles: np.ndarray, cos_a: np.ndarray, sin_a: 
 def simulate_multibeam(cfg: Multibeam, mission: MissionPath, motion: IcebergMotion, mesh: trimesh.Trimesh,
                        rng: np.random.Generator, noise: bool) -> MultibeamResult:
     """Multibeam pings at ``cfg.rate_hz`` (see the module docstring)."""
-    t = ping_times(cfg.rate_hz, mission.duration_s)
+    t = mission.sensing(ping_times(cfg.rate_hz, mission.duration_s))  # none while it surfaces
     q = mission.pos_b_m(t)
     yaw = mission.yaw_b_rad(t)
     side = mission.side_sign

@@ -44,6 +44,7 @@ from icesim.faults import (
     velocity_sigma_m_s,
 )
 from icesim.mission import MissionPath
+from icesim.mission_loops import MultiLoopMission, pass_loop_closures
 from icesim.mission_plan import plan_mission
 from icesim.motion import IcebergMotion
 from icesim.multibeam_errors import apply_multibeam_errors, beam_times_s
@@ -121,7 +122,8 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
     nav_err, stated, rpy_rec = nav_error(sc.nav, t_nav, vel, rpy, rngs["nav"], noise, distance,
                                          speed_m_s=sc.vehicle.speed_m_s,
                                          latitude_deg=sc.motion.latitude_deg)
-    nav = make_nav_record(t_nav, pos, vel, rpy_rec, nav_err, stated.drift_fraction, stated)
+    nav = make_nav_record(t_nav, pos, vel, rpy_rec, nav_err, stated.drift_fraction, stated,
+                          surface_fix_t_s=mission.surface_fix_times_s)
     timings["nav"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -167,8 +169,12 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
         beam_t = beam_times_s(sc.multibeam, mb.record.t_s, mb.record.range_m)
         mb_record = replace(mb.record, beam_t_s=beam_t,
                             range_m=spiked if faults.multibeam_spike_fraction > 0 else mb.record.range_m)
-    lc = loop_closure_pairs(t_ping, dvl.point_b_m, dvl.clean_vel_v_m_s, faults, frngs["loop_closure"],
-                            (float(dvl_record.t_s[0]), float(dvl_record.t_s[-1])))
+    span = (float(dvl_record.t_s[0]), float(dvl_record.t_s[-1]))
+    if isinstance(mission, MultiLoopMission):  # several loops: every pass with every earlier one
+        lc = pass_loop_closures(mission, t_ping, dvl.point_b_m, faults, span)
+    else:
+        lc = loop_closure_pairs(t_ping, dvl.point_b_m, dvl.clean_vel_v_m_s, faults, frngs["loop_closure"],
+                                span)
     lc_record = (LoopClosureRecord(lc.t_late_s, lc.t_early_s, source="icesim")
                  if faults.loop_closures else None)
     timings["faults"] = time.perf_counter() - t0

@@ -33,6 +33,7 @@ from estimator.pairs.closure import (
     rate_closing_pairs,
 )
 from estimator.pairs.icp_pairs import IcpPairsConfig, IcpPairsReport, icp_loop_pairs
+from estimator.pairs.passes import pass_pairs
 from estimator.pairs.types import LoopPairs, PairReport, PairSource, SourceReport
 
 if TYPE_CHECKING:
@@ -115,6 +116,7 @@ PAIR_SOURCES: dict[str, PairSource] = {
     "given": given_pairs,
     "survey": survey_pairs,
     "icp": IcpPairSource(),
+    "passes": pass_pairs,  # every later pass on every earlier one (estimator.pairs.passes)
 }
 
 
