@@ -60,6 +60,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 from scipy.signal import cont2discrete, dlsim, lfilter
 
 from estimator.frames import wrap_rad
@@ -328,16 +329,16 @@ def make_nav_record(t_s: np.ndarray, true_pos_ned_m: np.ndarray, true_vel_ned_m_
 def _piecewise_record(t_s, true_pos_ned_m, true_vel_ned_m_s, rpy_rad, error: NavError, stated: StatedNav,
                       fix_t_s: np.ndarray) -> NavRecord:
     """:func:`make_nav_record` with GPS fixes at t_0, every ``fix_t_s`` and t_n: the back-smoothing
-    e_s(t) = e(t) − ℓ(t), ℓ the piecewise-linear interpolation of the raw error e between the
-    fixes (zero at every fix; with the two end fixes only it is (t/T) e(T), as always)."""
+    e_s(t) = e(t) − ℓ(t), ℓ the natural cubic spline through the raw error e at the fixes (zero at
+    every fix; through the two end fixes only it would be the line (t/T) e(T) of before). A
+    smoother's correction is smooth: a piecewise-linear ℓ would step the recorded velocity at every
+    fix (measured on `paper` × 3 loops, seed 0: map 1.35 m against 0.73 m with the end fixes only)."""
     idx = np.unique(np.concatenate([[0], np.searchsorted(t_s, fix_t_s - 1e-9), [t_s.size - 1]]))
     knot_t, knot_e = t_s[idx], error.pos_err_ned_m[idx]
-    line = np.column_stack([np.interp(t_s, knot_t, knot_e[:, a]) for a in range(3)])
-    pos_s = true_pos_ned_m + error.pos_err_ned_m - line
+    corr = CubicSpline(knot_t, knot_e, bc_type="natural", axis=0)
+    pos_s = true_pos_ned_m + error.pos_err_ned_m - corr(t_s)
     pos_s[idx] = true_pos_ned_m[idx]
-    seg = np.clip(np.searchsorted(knot_t, t_s, side="right") - 1, 0, knot_t.size - 2)
-    slope = np.diff(knot_e, axis=0) / np.diff(knot_t)[:, None]
     return NavRecord(
-        t_s=t_s, pos_ned_m=pos_s, vel_ned_m_s=true_vel_ned_m_s + error.vel_err_ned_m_s - slope[seg],
+        t_s=t_s, pos_ned_m=pos_s, vel_ned_m_s=true_vel_ned_m_s + error.vel_err_ned_m_s - corr(t_s, 1),
         rpy_rad=rpy_rad, pos_raw_ned_m=true_pos_ned_m + error.pos_err_ned_m,
         gps_t_s=knot_t.copy(), gps_pos_ned_m=true_pos_ned_m[idx].copy(), **dataclasses.asdict(stated))

@@ -3,6 +3,7 @@ and the pairs that connect every pass (estimator.pairs.passes)."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -125,15 +126,18 @@ def test_surfacing_depths_windows_and_fixes(surfacing):
     fix = np.searchsorted(survey.nav.t_s, gps)
     np.testing.assert_array_equal(survey.nav.pos_ned_m[fix], truth.vehicle_pos_ned_m[fix])
     np.testing.assert_allclose(truth.vehicle_pos_b_m[fix[1:-1], 2], 0.0, atol=1e-9)
-    # between fixes the back-smoothed error is the raw error minus its chord: the nav velocity
-    # integrates (trapezoid) to the nav position inside each segment (strictly inside: at a fix the
-    # back-smoothed velocity jumps, and the sample there takes the next segment's)
+    # the back-smoothed error is the raw error minus a smooth correction (a cubic spline through
+    # the fixes): the nav velocity integrates (trapezoid) to the nav position between the fixes, to
+    # the trapezoid rule's error on the correction, |ℓ″| dt² T / 12 ≲ 1e-9 · 0.04 · 2000 / 12 m
     err = survey.nav.pos_ned_m - truth.vehicle_pos_ned_m
     dv = survey.nav.vel_ned_m_s - truth.vehicle_vel_ned_m_s
     dt = np.diff(survey.nav.t_s)
-    for a, b in zip(fix[:-1] + 1, fix[1:] - 1, strict=True):
+    for a, b in itertools.pairwise(fix):
         integral = np.sum(0.5 * (dv[a + 1:b + 1] + dv[a:b]) * dt[a:b, None], axis=0)
-        np.testing.assert_allclose(integral, err[b] - err[a], atol=1e-9)
+        np.testing.assert_allclose(integral, err[b] - err[a], atol=1e-6)
+    # and the recorded velocity has no step at a fix (the correction is C²)
+    for f in fix[1:-1]:
+        assert np.all(np.abs(dv[f + 1] - dv[f]) < 1e-3 + np.abs(dv[f + 2] - dv[f + 1]) * 3)
 
 
 def test_surfacing_with_one_depth_keeps_the_fast_cut():
