@@ -157,6 +157,9 @@ def test_passes_pair_every_later_pass_with_every_earlier(three_loops):
     details = report.diagnostics()
     assert details["pass_count"] == 4             # three loops and the overlap
     assert details["pass_pairs_linked"] == 6      # (1,0) (2,0) (2,1) (3,0) (3,1) (3,2)
+    # the paper's slow rotation (2.4–4.8 deg/h): the constant-rate track lays its passes within
+    # pairs.max_distance_m / 2 of one another, so no warning
+    assert details["pass_closure_rms_m"] < 0.5 * config.pairs.max_distance_m and report.warnings == ()
     passes = pass_index(pairs.track_b_m)
     assert set(np.unique(passes[pairs.k])) == {1, 2, 3}
     # truth only to check: the ice point of each pair's late sounding against the early segment's

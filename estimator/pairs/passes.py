@@ -21,7 +21,10 @@ The pair source ``"passes"`` (:func:`pass_pairs`) returns them as :class:`LoopPa
 ``"track-passes"``: DVL-track pairs (their weights and the fit's re-pairing under the fitted heading
 treat them as ``"track"`` pairs; :mod:`estimator.fit` re-pairs them with :func:`pass_pairs_on_track`).
 :func:`pass_count` says how many loops a survey holds, for a method whose spline resolution scales
-with the mission.
+with the mission. The report's ``pass_closure_rms_m`` (√ of :func:`passes_objective` on the pairs'
+track) says how well that track lays its passes on one another; above half of
+``pairs.max_distance_m`` the source warns: over several loops a heading rate that varies (e.g.
+15–30 deg/h over 3 h) defeats the constant-rate track, and the chosen rate may be an alias.
 """
 
 from __future__ import annotations
@@ -179,8 +182,14 @@ def pass_pairs(survey: Survey, obs: Observations, config: FitConfig, given: np.n
     pairs = pass_pairs_on_track(obs, config, rate, points=points)
     passes = pass_index(pairs.track_b_m)
     linked = {(int(passes[a]), int(passes[b])) for a, b in zip(pairs.k, pairs.j, strict=True)}
-    return pairs, PairReport("passes", details={"pass_count": int(passes[-1]) + 1,
-                                                "pass_pairs_linked": len(linked)})
+    rms = math.sqrt(passes_objective(pairs.track_b_m, config.pairs.cap_m))
+    warnings = ()
+    if rms > 0.5 * config.pairs.max_distance_m:
+        warnings = (f"pair source 'passes': the constant-rate DVL track lays its passes on one another "
+                    f"only to {rms:.3g} m RMS (> pairs.max_distance_m / 2): the heading rate likely varies "
+                    "over the mission, and the pairs (and the rate) may be wrong",)
+    return pairs, PairReport("passes", warnings=warnings, details={
+        "pass_count": int(passes[-1]) + 1, "pass_pairs_linked": len(linked), "pass_closure_rms_m": rms})
 
 
 def pairing(source: str):
