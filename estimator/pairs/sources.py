@@ -35,6 +35,7 @@ from estimator.pairs.closure import (
     rate_closing_pairs,
 )
 from estimator.pairs.icp_pairs import IcpPairsConfig, IcpPairsReport, icp_loop_pairs
+from estimator.pairs.passes import pass_pairs
 from estimator.pairs.register import checked_pairs, registered_pairs, registration_diagnostics
 from estimator.pairs.types import LoopPairs, PairReport, PairSource, SourceReport
 
@@ -132,6 +133,7 @@ PAIR_SOURCES: dict[str, PairSource] = {
     "given": given_pairs,
     "survey": survey_pairs,
     "icp": IcpPairSource(),
+    "passes": pass_pairs,  # every later pass on every earlier one (estimator.pairs.passes)
 }
 
 
