@@ -54,7 +54,8 @@ class Estimate:
     position_control_cov_m2: np.ndarray | None = None  # (2 N_x, 2 N_x), (north, east) per point
     heading_control_cov_rad2: np.ndarray | None = None  # (N_ψ, N_ψ); the gauge c_1 has zero variance
     # robust-loss flags, kept (not deleted): "A2_rejected" (n,), "A3_rejected" (n−1,), "A4_rejected"
-    # (p,) booleans and the matching "*_robust_weight" IRLS weights in (0, 1]
+    # (p,) booleans and the matching "*_robust_weight" IRLS weights in (0, 1]; "dvl_ping_rejected"
+    # (pings of survey.dvl as recorded): the ping screen's (estimator.ping_robust)
     flags: dict[str, np.ndarray] = field(default_factory=dict)
     # the survey's epoch (UTC instant of t = 0, ISO 8601) or None: the files' times are seconds since it
     epoch_utc: str | None = None
@@ -174,7 +175,7 @@ class Estimate:
             data["heading_control_cov_rad2"] = var(("heading_control", "heading_control_"),
                                                    self.heading_control_cov_rad2, "rad2",
                                                    "heading control point covariance")
-        flag_dims = {"A2": "sounding", "A3": "interval", "A4": "pair"}
+        flag_dims = {"A2": "sounding", "A3": "interval", "A4": "pair", "dv": "dvl_ping"}
         for name, value in self.flags.items():
             data[f"flag_{name}"] = var((flag_dims[name[:2]],), np.asarray(value).astype(
                 np.int8 if name.endswith("_rejected") else np.float64), "1", f"robust-loss {name}")

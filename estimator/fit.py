@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from estimator import dvl_screen, inner, uncertainty
+from estimator import dvl_screen, inner, robust_inputs, uncertainty
 from estimator.blas_threads import single_blas_thread
 from estimator.config import FitConfig, method_preset
 from estimator.errors import EstimatorError
@@ -121,9 +121,10 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, headin
     Raises :class:`EstimatorError` on bad input; never returns a non-finite map.
     """
     with single_blas_thread():
-        est, report = _fit(survey, config, pairs, heading, pair_source)
+        inputs = robust_inputs.prepare_survey(survey, resolve_config(config))   # robust.pings, clock
+        est, report = _fit(inputs.survey, config, pairs, heading, pair_source)
     # the Estimate's times are on the survey's clock: it carries the survey's epoch
-    return _with_report(dataclasses.replace(est, epoch_utc=survey.epoch_utc), report)
+    return _with_report(inputs.annotate(dataclasses.replace(est, epoch_utc=survey.epoch_utc)), report)
 
 
 def _with_report(est: Estimate, report: SourceReport | None) -> Estimate:
