@@ -1,5 +1,5 @@
-"""A DVL-to-INS clock offset: applied when given, and measured from the survey's own data, with its σ
-(``robust.dvl_clock_offset_s``).
+"""A DVL-to-INS clock offset, applied when given (``robust.dvl_clock_offset_s``); why it is not
+estimated from the survey.
 
 Convention: the DVL's logged times run ahead of the INS's by ``δ`` (s): a ping measured at INS time
 ``t`` is logged at ``t + δ``. Its correction is ``t ← t_logged − δ``.
@@ -16,15 +16,17 @@ where the beam hit ``δ`` later. A point-to-point map error (``experiments.metri
 the slide in full.
 
 What the data show of it. The only trace in DVL + INS is the part of Eq. 8's error that does not
-cancel, ``δ g(t)`` with ``g = ∂ẋ̂/∂t_nav = a_v + R_Iv (ω_v × u)``, in the high-frequency part of ẋ̂ (the
-ice's velocity is smooth; :mod:`estimator.ping_robust`). :func:`estimate_offset` fits δ by
-Gauss–Newton on that: the residual ``HP(ẋ̂(δ))`` against ``HP(g)``, HP the deviation from the running
-median over ``window_s``. Its σ is not the white-noise formula (the residuals are correlated): it is
-the spread of the same estimate over ``blocks`` disjoint stretches of the mission, divided by
-√blocks (a block jackknife of the mean). On the paper surveys (steady speed, steady turn) the
-estimate sees nothing of a 0.5 s offset (δ̂ ≈ 0 ± 0.05 s): the offset is not observable there, and
-the fit applies an estimate only when the config asks for it (``dvl_clock_offset_s = None``) and
-it is significant (``|δ̂| > 3σ``); otherwise it warns. A given offset (a number) is applied exactly.
+cancel, ``δ g(t)`` with ``g = ∂ẋ̂/∂t = a_v + R_Iv (ω_v × u)``, in the high-frequency part of ẋ̂ (the
+ice's velocity is smooth; :mod:`estimator.ping_robust`). A Gauss–Newton fit of δ to it (the
+deviation of ẋ̂ from its running median over 2–60 s against that of g, σ by a block jackknife over 8
+stretches) was tried and dropped: on the paper surveys (steady speed, steady turn) it returned
+0.00 ± 0.002 s (2 s window), −0.13 ± 0.10 s (10 s) and −0.37 ± 0.09 s (60 s) for a true 0.5 s, and
+on a survey with varying speed and stand-off 0.12–0.16 ± 0.02–0.04 s for a true 0: blind to the
+offset and biased by the ice's own motion, with a σ that does not cover the bias. Nor does the fit's
+cost see it (the inner cost under the fitted heading changed by < 0.2 % and not at δ, over
+δ = −0.25 … 1 s). A constant offset is therefore taken as *given* (a number measured on the bench,
+or from the logs' time-sync messages): :func:`apply_offset`; the fit reports it with σ = 0
+(``diagnostics["clock_offset_s"]``). A DVL clock *drift* (ppm) is not handled.
 """
 
 from __future__ import annotations
@@ -33,15 +35,11 @@ import dataclasses
 
 import numpy as np
 
-from estimator import dvl_screen
 from estimator.errors import EstimatorError
-from estimator.frames import attitude_interpolator
 from estimator.io import DVL_SENTINELS, Survey
 
-#: |δ| (s) beyond which a given or estimated offset is refused as implausible for a DVL/INS pair
+#: |δ| (s) beyond which a given offset is refused as implausible for a DVL/INS pair
 MAX_OFFSET_S = 10.0
-#: an estimated offset is applied only when |δ̂| exceeds this many σ
-SIGNIFICANCE = 3.0
 
 
 def apply_offset(survey: Survey, offset_s: float) -> Survey:
@@ -62,50 +60,3 @@ def apply_offset(survey: Survey, offset_s: float) -> Survey:
     vel[outside] = DVL_SENTINELS[0]
     moved = dataclasses.replace(dvl, t_s=np.clip(t, nav.t_s[0], nav.t_s[-1]), vel_v_m_s=vel)
     return dataclasses.replace(survey, dvl=moved)
-
-
-def _inertial_velocity(survey: Survey, dvl, shift_s: float) -> np.ndarray:
-    """Eq. 8 at the valid pings with the nav taken at ``t_logged − shift_s`` (horizontal, m/s)."""
-    nav = survey.nav
-    t = np.clip(dvl.t_s - shift_s, nav.t_s[0], nav.t_s[-1])
-    vel = np.column_stack([np.interp(t, nav.t_s, nav.vel_ned_m_s[:, a]) for a in range(2)])
-    return vel + attitude_interpolator(nav)(t).apply(dvl.vel_v_m_s)[:, :2]
-
-
-def _high_pass(x: np.ndarray, size: int) -> np.ndarray:
-    return x - dvl_screen.running_median(x, size)
-
-
-def estimate_offset(survey: Survey, *, window_s: float = 10.0, blocks: int = 8,
-                    iterations: int = 4) -> tuple[float, float]:
-    """(δ̂, σ) in s: the DVL-to-INS clock offset that makes the inertial ice velocity smoothest
-    (module doc). The survey must be in the vehicle frame (:func:`estimator.mounting.in_vehicle_frame`)."""
-    dvl, _ = survey.dvl.clean()
-    step = float(np.median(np.diff(dvl.t_s)))
-    size = max(3, 2 * round(0.5 * window_s / step) + 1)
-    if dvl.t_s.size < blocks * size:
-        raise EstimatorError(f"dvl has {dvl.t_s.size} valid pings: too few to measure a clock offset "
-                             f"({blocks} blocks of {size})")
-    h = 0.5 * step
-    delta = 0.0
-    for _ in range(iterations):
-        y = _high_pass(_inertial_velocity(survey, dvl, delta), size)
-        g = _high_pass((_inertial_velocity(survey, dvl, delta + h)
-                        - _inertial_velocity(survey, dvl, delta - h)) / (2 * h), size)
-        gg = float(np.sum(g * g))
-        if not gg > 0:
-            return delta, float("inf")
-        delta -= float(np.sum(g * y)) / gg
-        if abs(delta) > MAX_OFFSET_S:
-            return delta, float("inf")
-    # block jackknife: the same Gauss–Newton step on each stretch, from the final δ̂
-    parts = np.array_split(np.arange(y.shape[0]), blocks)
-    local = []
-    for idx in parts:
-        gi, yi = g[idx], y[idx]
-        den = float(np.sum(gi * gi))
-        if den > 0:
-            local.append(delta - float(np.sum(gi * yi)) / den)
-    if len(local) < 2:
-        return delta, float("inf")
-    return delta, float(np.std(local, ddof=1) / np.sqrt(len(local)))

@@ -234,22 +234,21 @@ class SearchConfig:
 class RobustConfig:
     """A robust loss on A2, A3, A4 by IRLS (estimator.robust; ``loss`` linear, huber or cauchy);
     ``pings``: screen every DVL ping on the ice's inertial velocity (estimator.ping_robust);
-    ``dvl_clock_offset_s``: DVL-to-INS clock offset, s, applied (None: measured, estimator.clock)."""
+    ``dvl_clock_offset_s``: a known DVL-to-INS clock offset, s, applied (estimator.clock)."""
 
     loss: str = "linear"
     iterations: int = 8
     objectives: tuple[str, ...] = ("A2", "A4")
     pings: bool = False
-    dvl_clock_offset_s: float | None = 0.0
+    dvl_clock_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
         _objective_tuple(self, "objectives", ("A2", "A3", "A4"), "robust losses apply to")
         _choice(self, "loss", ("linear", "huber", "cauchy"))
         _integer(self, "iterations", 1)
         _flag(self, "pings")
-        if self.dvl_clock_offset_s is not None and not (_is_number(self.dvl_clock_offset_s)
-                                                        and abs(self.dvl_clock_offset_s) <= 10):
-            _fail(self, "dvl_clock_offset_s", "must be None (measured) or a number of seconds in [-10, 10]")
+        if not (_is_number(self.dvl_clock_offset_s) and abs(self.dvl_clock_offset_s) <= 10):
+            _fail(self, "dvl_clock_offset_s", "must be a number of seconds in [-10, 10]")
 
 
 @dataclass(frozen=True)

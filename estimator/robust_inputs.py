@@ -2,15 +2,15 @@
 and what the Estimate reports of it. With the defaults the survey is passed through untouched, so
 the fit is bit for bit what it was.
 
-1. DVL-to-INS clock offset (:mod:`estimator.clock`): a number is applied as given (σ 0); ``None``
-   measures it on the survey, and applies the estimate only where it is significant.
+1. DVL-to-INS clock offset (:mod:`estimator.clock`): applied as given (σ 0; the module says why it
+   is not estimated).
 2. Ping screen (:mod:`estimator.ping_robust`): DVL velocity outliers of any size, found on the
    inertial velocity of the ice and replaced for Eq. 10's integral and Eq. 8.
 
 The survey itself is never altered: both steps return copies. The Estimate gets
 ``flags["dvl_ping_rejected"]`` (per ping of ``survey.dvl`` as recorded), and
 ``diagnostics["clock_offset_s"]``, ``["clock_offset_sigma_s"]``, ``["clock_offset_source"]`` and
-``["ping_screen"]``; warnings join ``diagnostics["warnings"]``.
+``["ping_screen"]``.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ import numpy as np
 from estimator import clock, ping_robust
 from estimator.errors import EstimatorError
 from estimator.io import Survey
-from estimator.mounting import in_vehicle_frame
 
 
 @dataclass(eq=False)
@@ -50,21 +49,7 @@ def prepare_survey(survey: Survey, config) -> RobustInputs:
     if not isinstance(survey, Survey):
         raise EstimatorError(f"survey must be an estimator.Survey, got {type(survey).__name__}")
     out = RobustInputs(survey)
-    if rc.dvl_clock_offset_s is None:
-        delta, sigma = clock.estimate_offset(in_vehicle_frame(survey))
-        significant = bool(np.isfinite(sigma) and abs(delta) > clock.SIGNIFICANCE * sigma
-                           and abs(delta) <= clock.MAX_OFFSET_S)
-        out.diagnostics.update({"clock_offset_estimate_s": delta, "clock_offset_sigma_s": sigma,
-                                "clock_offset_source": "estimated" if significant else "not significant"})
-        if significant:
-            out.survey = clock.apply_offset(survey, delta)
-            out.diagnostics["clock_offset_s"] = delta
-        else:
-            out.diagnostics["clock_offset_s"] = 0.0
-            out.warnings.append(f"DVL clock offset not applied: estimate {delta:.3f} s ± {sigma:.3f} s is "
-                                f"not significant (|δ| ≤ {clock.SIGNIFICANCE:g} σ); a steady "
-                                "circumnavigation hardly shows it (estimator.clock)")
-    elif rc.dvl_clock_offset_s != 0.0:
+    if rc.dvl_clock_offset_s != 0.0:
         out.survey = clock.apply_offset(survey, rc.dvl_clock_offset_s)
         out.diagnostics.update({"clock_offset_s": float(rc.dvl_clock_offset_s),
                                 "clock_offset_sigma_s": 0.0, "clock_offset_source": "given"})
