@@ -48,80 +48,24 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from estimator.config_aliases import ALIASES, install_alias_properties, warn_deprecated
+from estimator.config_checks import ConfigError
+from estimator.config_checks import choice as _choice
+from estimator.config_checks import fail as _fail
+from estimator.config_checks import flag as _flag
+from estimator.config_checks import integer as _integer
+from estimator.config_checks import is_number as _is_number
+from estimator.config_checks import objective_tuple as _objective_tuple
+from estimator.config_checks import positive as _positive
 from estimator.errors import EstimatorError
 
 OBJECTIVES = ("A1", "A2", "A3", "A4", "A5")
 # the names PairsConfig.source accepts: "auto" and the pair sources of estimator.pairs.sources.PAIR_SOURCES
 PAIR_SOURCE_NAMES = ("auto", "track", "given", "icp", "survey")
-
-
-class ConfigError(EstimatorError):
-    """A config field has a bad value. ``owner.field = value: why``; the message names all four."""
-
-    def __init__(self, owner: str, field: str, value: Any, why: str) -> None:
-        super().__init__(f"{owner}.{field} = {value!r}: {why}")
-        self.owner, self.field, self.value, self.why = owner, field, value, why
-
-
-# ---- checks (each names the config, the field and the value) -----------------------------------
-def _fail(config: Any, name: str, why: str) -> None:
-    raise ConfigError(type(config).__name__, name, getattr(config, name), why)
-
-
-def _is_number(value: Any) -> bool:
-    try:
-        return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    except OverflowError:  # an int too large for a float
-        return False
-
-
-def _integer(config: Any, name: str, minimum: int) -> None:
-    value = getattr(config, name)
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        _fail(config, name, f"must be an integer >= {minimum}")
-
-
-def _positive(config: Any, name: str, optional: bool = False) -> None:
-    value = getattr(config, name)
-    if optional and value is None:
-        return
-    if not _is_number(value) or not value > 0:
-        _fail(config, name, "must be None (derived from the survey) or a finite number > 0" if optional
-              else "must be a finite number > 0")
-
-
-def _flag(config: Any, name: str) -> None:
-    if not isinstance(getattr(config, name), bool):
-        _fail(config, name, "must be true or false")
-
-
-def _choice(config: Any, name: str, choices: tuple[str, ...]) -> None:
-    value = getattr(config, name)
-    if not isinstance(value, str) or value not in choices:
-        _fail(config, name, f"unknown option; expected one of {list(choices)}")
-
-
-def _objective_tuple(config: Any, name: str, allowed: tuple[str, ...], what: str) -> None:
-    """Make a list (or one string) of objective names a tuple, and check its names."""
-    value = getattr(config, name)
-    if isinstance(value, str):
-        value = (value,)
-    if isinstance(value, list):
-        value = tuple(value)
-    object.__setattr__(config, name, value)
-    if not isinstance(value, tuple):
-        _fail(config, name, "must be a list of objective names")
-    for obj in value:
-        if not isinstance(obj, str) or obj not in allowed:
-            _fail(config, name, f"unknown objective {obj!r}; {what} {allowed}")
-    if len(set(value)) != len(value):
-        _fail(config, name, "must be a tuple without repeats")
 
 
 # ---- the components ------------------------------------------------------------------------------
@@ -234,19 +178,22 @@ class SearchConfig:
 class RobustConfig:
     """A robust loss on A2, A3, A4 by IRLS (estimator.robust; ``loss`` linear, huber or cauchy);
     ``pings``: screen every DVL ping on the ice's inertial velocity (estimator.ping_robust);
-    ``dvl_clock_offset_s``: a known DVL-to-INS clock offset, s, applied (estimator.clock)."""
+    ``dvl_clock_offset_s``: a known DVL-to-INS clock offset, s, applied (estimator.clock);
+    ``nav_jumps``: INS position jumps "flag"ged or "remove"d (estimator.fault_checks)."""
 
     loss: str = "linear"
     iterations: int = 8
     objectives: tuple[str, ...] = ("A2", "A4")
     pings: bool = False
     dvl_clock_offset_s: float = 0.0
+    nav_jumps: str = "flag"
 
     def __post_init__(self) -> None:
         _objective_tuple(self, "objectives", ("A2", "A3", "A4"), "robust losses apply to")
         _choice(self, "loss", ("linear", "huber", "cauchy"))
         _integer(self, "iterations", 1)
         _flag(self, "pings")
+        _choice(self, "nav_jumps", ("flag", "remove"))
         if not (_is_number(self.dvl_clock_offset_s) and abs(self.dvl_clock_offset_s) <= 10):
             _fail(self, "dvl_clock_offset_s", "must be a number of seconds in [-10, 10]")
 
@@ -491,8 +438,9 @@ _PRESETS: dict[str, tuple[str, FitConfig]] = {
                                heading_elements=1, heading_degree=1, objectives=("A1", "A4", "A5"),
                                pairs=PairsConfig(source="icp", icp_track="ins"),
                                screening=ScreeningConfig(dvl=False))),
-    "robust": ("paper, with every DVL ping screened on the ice's inertial velocity and a Cauchy loss "
-               "on A2 and A4", FitConfig(name="robust", robust=RobustConfig(loss="cauchy", pings=True))),
+    "robust": ("paper, with every DVL ping screened on the ice's inertial velocity, INS position jumps "
+               "taken out and a Cauchy loss on A2 and A4",
+               FitConfig(name="robust", robust=RobustConfig(loss="cauchy", pings=True, nav_jumps="remove"))),
 }
 
 

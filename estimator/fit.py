@@ -121,7 +121,7 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, headin
     Raises :class:`EstimatorError` on bad input; never returns a non-finite map.
     """
     with single_blas_thread():
-        inputs = robust_inputs.prepare_survey(survey, resolve_config(config))   # robust.pings, clock
+        inputs = robust_inputs.prepare_survey(survey, resolve_config(config))   # config.robust
         est, report = _fit(inputs.survey, config, pairs, heading, pair_source)
     # the Estimate's times are on the survey's clock: it carries the survey's epoch
     return _with_report(inputs.annotate(dataclasses.replace(est, epoch_utc=survey.epoch_utc)), report)
