@@ -131,9 +131,14 @@ def test_bad_settings_name_field_and_value():
 @settings(max_examples=6, deadline=None)
 @given(fraction=st.sampled_from([0.0, 0.02, 0.1, 0.3]), k=st.sampled_from([1.0, 3.0, 5.0, 50.0, 1e4]),
        offset=st.sampled_from([0.0, 0.3, -0.7]), sentinels=st.sampled_from([0, 20]),
-       seed=st.integers(0, 3))
-def test_fault_combinations_give_a_finite_map_or_a_clear_error(fraction, k, offset, sentinels, seed):
+       jump_m=st.sampled_from([0.0, 8.0]), seed=st.integers(0, 3))
+def test_fault_combinations_give_a_finite_map_or_a_clear_error(fraction, k, offset, sentinels, jump_m,
+                                                               seed):
     survey, _ = _inject(SYN.survey, fraction, k, seed)
+    if jump_m:
+        pos = np.array(survey.nav.pos_ned_m)
+        pos[survey.nav.t_s >= 400.0, 0] += jump_m
+        survey = dataclasses.replace(survey, nav=dataclasses.replace(survey.nav, pos_ned_m=pos))
     if sentinels:
         u = np.array(survey.dvl.vel_v_m_s)
         u[np.random.default_rng(seed).choice(u.shape[0], sentinels, replace=False)] = -32768.0
@@ -146,3 +151,5 @@ def test_fault_combinations_give_a_finite_map_or_a_clear_error(fraction, k, offs
         assert str(exc)
         return
     assert np.isfinite(est.sounding_b_m).all() and np.isfinite(est.total_cost)
+    if jump_m:                                   # flagged, and taken out by the robust preset
+        assert len(est.diagnostics["nav_jumps"]) == 1
