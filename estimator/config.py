@@ -39,6 +39,9 @@ The presets:
   that share one noise draw inflated so that they carry that draw's information once
   (``weights.correlated_noise``, see :mod:`estimator.weights`); its covariance is sampled from the
   sensors' noise model (``uncertainty.samples``), which honours the DVL's correlated noise.
+- ``robust``: ``paper`` with every DVL ping screened on the ice's inertial velocity
+  (``robust.pings``, :mod:`estimator.ping_robust`), INS position jumps taken out
+  (``robust.nav_jumps = "remove"``, :mod:`estimator.fault_checks`) and a Cauchy loss on A2 and A4.
 
 The other presets select a sounding every 2 s (the paper does not state its selection; n ≈ 1250
 for its 38-min loop).
