@@ -53,7 +53,7 @@ def nav_jumps(nav) -> list[dict]:
     dt = np.diff(t)
     e = np.diff(x, axis=0) - 0.5 * (v[1:] + v[:-1]) * dt[:, None]
     dev = e - np.median(e, axis=0)
-    limit = max(threshold(JUMP_PROBABILITY) * mad_scale(dev), JUMP_FLOOR_M)
+    limit = max(threshold(JUMP_PROBABILITY, dims=2) * mad_scale(dev), JUMP_FLOOR_M)
     size = np.linalg.norm(dev, axis=1)
     return [{"t_s": float(t[i + 1]), "step_ned_m": dev[i].tolist(), "size_m": float(size[i])}
             for i in np.flatnonzero(size > limit)]

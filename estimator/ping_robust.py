@@ -8,26 +8,31 @@ so the local spread is large and an outlier of a few stated σ passes. The robus
 displacements integrate every ping (Eq. 10). A ping's velocity outlier of 3–5 σ therefore enters the
 map through the integral, unseen (issue 21: paper, 5 % outliers at 5 σ, map error ×1.7–2).
 
-What. Eq. 8 at every ping, ``ẋ̂(t) = ẋ_v(t) + R_Iv(t) u(t)`` (horizontal, I = NED, m/s), is the
-inertial velocity of the ensonified ice: the vehicle's motion cancels, and what remains (the drift
-and the rotation of the ice, ``ẋ_b + ψ̇ J (x̂ − x_b)``, plus the INS velocity error) is smooth in
-time, with steps only where the beam jumps to another face, which a running median keeps. So each
-ping's residual is taken against the running median of ``ẋ̂`` over ±``window`` pings (the same
-window as the Hampel screen):
+What. Eq. 8 at every ping, ``ẋ̂(t) = ẋ_v(t) + R_Iv(t) u(t)`` (I = NED, m/s, all three axes), is
+the inertial velocity of the ensonified ice: the vehicle's motion cancels, and what remains (the
+drift and the rotation of the ice, ``ẋ_b + ψ̇ J (x̂ − x_b)``, plus the INS velocity error) is smooth
+in time, but for steps: where the DVL's noise changes from one block to the next (the simulator's
+"paper" model holds it for 2 s) and where the beam jumps to another face. So each ping is compared
+with two one-sided running medians of ẋ̂, over the ``window`` pings before it and the ``window``
+after it (the same ±5 as the Hampel screen), and its residual is taken against the nearer one:
 
-    ε_p = ẋ̂_p − median(ẋ̂_{p−w..p+w})                          (m/s, I, horizontal)
+    ε_p = ẋ̂_p − (the nearer of median(ẋ̂_{p−w..p−1}), median(ẋ̂_{p+1..p+w}))
     z_p = ‖ε_p‖ / s_p,    s_p = max(σ_p, ŝ)
 
-with σ_p the stated per-ping, per-axis σ (the datasheet's, as the Hampel screen takes it) and ŝ the
-normal-consistent MAD of all ε (the realised spread; it governs when the datasheet states less than
-the data show). For a clean ping z is (at most) Rayleigh-distributed, P(z > k) = exp(−k²/2), so the
-threshold ``k = √(−2 ln p)`` flags a clean ping with probability at most ``p``
-(``false_flag_probability``, default 1e-3: k = 3.72). This is a hard redescending loss: weight 1
-below k, 0 above. A flagged ping's velocity is replaced, for Eq. 10's integral and Eq. 8, by the
-value that puts its ``ẋ̂`` on the running median (its horizontal part in I; the vertical part is
-kept), and the screen is run once more on the replaced series (a run of adjacent outliers). The
-replacement is harmless where a clean ping is flagged: it moves that ping's velocity by at most its
-own residual, so Eq. 10's displacement by at most ``k s_p × Δt`` (≈ 0.1 mm at 5 Hz).
+A clean ping at a step matches one side exactly; an outlier matches neither. (A centred median
+does not do: with an outlier or two in its window it flips to the other block at a step, and then
+flags, and "corrects", clean pings by the size of the step.) σ_p is the stated per-ping, per-axis σ
+(the datasheet's, as the Hampel screen takes it) and ŝ the normal-consistent MAD of all ε (the
+realised spread; it governs when the datasheet states less than the data show). For a clean ping
+z is (at most) χ-distributed with 3 degrees of freedom, so the threshold ``k`` = its upper
+``p`` quantile flags a clean ping with probability at most ``p`` (``false_flag_probability``,
+default 1e-3: k = 4.03). This is a hard redescending loss: weight 1 below k, 0 above. A flagged
+ping's velocity is replaced, for Eq. 10's integral and Eq. 8, by the value that puts its ẋ̂ on the
+side's median that agrees with the centred median over ±w (its own stretch of signal; at a step the
+choice may be the neighbouring block's: measured on `paper`, 64 of 624 outliers at 5 σ), and the
+screen is run once more on the replaced series (runs of adjacent outliers). The replacement is
+harmless where a clean ping is flagged: it moves that ping's velocity by at most its own residual,
+so Eq. 10's displacement by at most ``k s_p × Δt`` (≈ 0.1 mm at 5 Hz).
 
 Nothing is deleted: the survey is not altered; :func:`screen_pings` returns a copy of it with the
 replaced velocities, and the flags per recorded ping (``Estimate.flags["dvl_ping_rejected"]``).
@@ -41,6 +46,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import chi2
 
 from estimator import dvl_screen, robust
 from estimator.errors import EstimatorError
@@ -79,12 +85,13 @@ def stated_ping_sigma_m_s(dvl, vel_v_m_s: np.ndarray) -> np.ndarray:
     return np.hypot(frac * speed, white if dvl.noise_model != "paper" else 0.0)
 
 
-def threshold(false_flag_probability: float) -> float:
-    """The Rayleigh quantile ``√(−2 ln p)``: a clean 2-D residual of unit σ exceeds it with prob. p."""
+def threshold(false_flag_probability: float, dims: int = 3) -> float:
+    """The χ quantile of ``dims`` degrees of freedom: a clean ``dims``-D residual of unit σ per axis
+    exceeds it with probability p (2-D: the Rayleigh quantile √(−2 ln p))."""
     p = false_flag_probability
     if isinstance(p, bool) or not isinstance(p, int | float) or not (0 < p < 1):
         raise EstimatorError(f"false_flag_probability = {p!r}: must be a number in (0, 1)")
-    return float(np.sqrt(-2.0 * np.log(p)))
+    return float(np.sqrt(chi2.isf(p, dims)))
 
 
 def inertial_ice_velocity(survey: Survey) -> tuple[np.ndarray, np.ndarray, object]:
@@ -93,13 +100,30 @@ def inertial_ice_velocity(survey: Survey) -> tuple[np.ndarray, np.ndarray, objec
     dvl, index = survey.dvl.clean()
     nav = survey.nav
     t = np.clip(dvl.t_s, nav.t_s[0], nav.t_s[-1])
-    vel = np.column_stack([np.interp(t, nav.t_s, nav.vel_ned_m_s[:, a]) for a in range(2)])
+    vel = np.column_stack([np.interp(t, nav.t_s, nav.vel_ned_m_s[:, a]) for a in range(3)])
     rot = attitude_interpolator(nav)(t)
-    return index, vel + rot.apply(dvl.vel_v_m_s)[:, :2], rot
+    return index, vel + rot.apply(dvl.vel_v_m_s), rot
 
 
-def _residuals(x: np.ndarray, window: int) -> np.ndarray:
-    return x - dvl_screen.running_median(x, 2 * window + 1)
+def _residuals(x: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per ping, (the residual that flags, the one that replaces), both against one-sided running
+    medians of ``x`` (the ``window`` pings before, and the ``window`` after, the ping left out).
+
+    Flagging takes the nearer of the two sides: a clean ping at a step of the signal (a DVL noise
+    block's edge, the beam jumping to another face) matches one side exactly, an outlier neither.
+    Replacing takes the side that agrees with the centred median over ±``window`` (the ping's own
+    stretch of signal, unless it sits right at a step). Ends: the nearest full window."""
+    size = window if window % 2 else window + 1
+    med = dvl_screen.running_median(x, size)
+    centred = dvl_screen.running_median(x, 2 * window + 1)
+    shift = size // 2 + 1
+    idx = np.arange(x.shape[0])
+    left_med = med[np.clip(idx - shift, 0, None)]
+    right_med = med[np.clip(idx + shift, None, x.shape[0] - 1)]
+    near_left = np.linalg.norm(x - left_med, axis=1) <= np.linalg.norm(x - right_med, axis=1)
+    agree_left = np.linalg.norm(centred - left_med, axis=1) <= np.linalg.norm(centred - right_med, axis=1)
+    return (x - np.where(near_left[:, None], left_med, right_med),
+            x - np.where(agree_left[:, None], left_med, right_med))
 
 
 def screen_pings(survey: Survey, *, false_flag_probability: float = DEFAULT_FALSE_FLAG_PROBABILITY,
@@ -121,7 +145,7 @@ def screen_pings(survey: Survey, *, false_flag_probability: float = DEFAULT_FALS
     sigma = stated_ping_sigma_m_s(sv.dvl, u[index])
     scale = 0.0
     for step in range(passes):
-        eps = _residuals(xdot, window)
+        eps, shift = _residuals(xdot, window)
         s_hat = robust.mad_scale(eps, floor=1e-12)
         z = np.linalg.norm(eps, axis=1) / np.maximum(sigma, s_hat)
         if step == 0:
@@ -131,10 +155,8 @@ def screen_pings(survey: Survey, *, false_flag_probability: float = DEFAULT_FALS
             break
         rejected[index[bad]] = True
         # put the flagged pings' ẋ̂ on the running median: u ← u − R_vI [ε, 0]   (Eq. 8 inverted)
-        correction = np.zeros((int(bad.sum()), 3))
-        correction[:, :2] = eps[bad]
-        u[index[bad]] -= rot[bad].inv().apply(correction)
-        xdot[bad] -= eps[bad]
+        u[index[bad]] -= rot[bad].inv().apply(shift[bad])
+        xdot[bad] -= shift[bad]
     if not rejected.any():
         return PingScreen(survey=sv, rejected=rejected, z=z_first, threshold=k, scale_m_s=scale)
     dvl = dataclasses.replace(sv.dvl, vel_v_m_s=u)

@@ -51,18 +51,19 @@ def test_defaults_pass_the_survey_through_untouched():
     assert robust.robust.pings and robust.robust.loss == "cauchy"
 
 
-def test_threshold_is_the_rayleigh_quantile():
-    # P(|z| > k) = exp(-k²/2) for a 2-D unit normal: k(1e-3) = 3.717
-    assert threshold(1e-3) == pytest.approx(np.sqrt(-2 * np.log(1e-3)), rel=1e-15)
-    assert np.exp(-threshold(0.05) ** 2 / 2) == pytest.approx(0.05, rel=1e-12)
+def test_threshold_is_the_chi_quantile():
+    # 2-D: P(|z| > k) = exp(-k²/2), k(1e-3) = 3.717; 3-D (the screen's): P(|z| > k) = 1e-3 at 4.033
+    assert threshold(1e-3, dims=2) == pytest.approx(np.sqrt(-2 * np.log(1e-3)), rel=1e-12)
+    assert np.exp(-threshold(0.05, dims=2) ** 2 / 2) == pytest.approx(0.05, rel=1e-12)
+    assert threshold(1e-3) == pytest.approx(4.0331422, rel=1e-7)
 
 
 @pytest.mark.parametrize(("k", "min_hit"), [(5.0, 0.95), (10.0, 0.99)])
 def test_screen_finds_outliers_the_hampel_screen_misses(k, min_hit):
     survey, idx = _inject(SYN.survey, 0.05, k)
     screen = screen_pings(survey)
-    # a 5σ outlier on both axes has |z| ≈ 7.1 against the threshold 3.72: it is missed only where
-    # noise pulls it 3.4σ back (P ≈ 4e-4); the 95 % bound leaves room for the MAD's inflation
+    # a 5σ outlier on both axes has |z| ≈ 7.1 against the threshold 4.03: it is missed only where
+    # noise pulls it 3.1σ back (P ≈ 1e-3); the 95 % bound leaves room for the MAD's inflation
     assert screen.rejected[idx].mean() >= min_hit
     # clean pings flagged: at most p = 1e-3 per pass and ping, 2 passes → mean ≤ 2.8 of 1381;
     # 10 is beyond its Poisson 99.9 % point
@@ -86,8 +87,8 @@ def test_outliers_of_5_sigma_no_longer_reach_the_map():
     survey, _ = _inject(SYN.survey, 0.05, 5.0, seed=3)
     unscreened = _warp(fit(survey, BASE, pairs=PAIRS))
     screened = _warp(fit(survey, ON, pairs=PAIRS))
-    # measured: clean 0.177 m, unscreened 0.235 m, screened 0.147 m (seed 3). The target is
-    # 1.15 × clean; without the screen the same survey is 1.6 × the screened map, so both fail if
+    # measured: clean 0.177 m, unscreened 0.235 m, screened 0.168 m (seed 3). The target is
+    # 1.15 × clean; without the screen the same survey is 1.4 × the screened map, so both fail if
     # the screen does nothing
     assert screened <= 1.15 * clean
     assert unscreened >= 1.3 * screened
