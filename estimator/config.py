@@ -40,6 +40,9 @@ The presets:
   that share one noise draw inflated so that they carry that draw's information once
   (``weights.correlated_noise``, see :mod:`estimator.weights`); its covariance is sampled from the
   sensors' noise model (``uncertainty.samples``), which honours the DVL's correlated noise.
+- ``robust``: ``paper`` with every DVL ping screened on the ice's inertial velocity
+  (``robust.pings``, :mod:`estimator.ping_robust`), INS position jumps taken out
+  (``robust.nav_jumps = "remove"``, :mod:`estimator.fault_checks`) and a Cauchy loss on A2 and A4.
 
 The other presets select a sounding every 2 s (the paper does not state its selection; n ≈ 1250
 for its 38-min loop).
@@ -177,17 +180,26 @@ class SearchConfig:
 
 @dataclass(frozen=True)
 class RobustConfig:
-    """A robust loss on the DVL objectives (A2, A3) and the loop pairs (A4), by IRLS
-    (estimator.robust): ``loss`` ``"linear"`` (plain least squares), ``"huber"`` or ``"cauchy"``."""
+    """A robust loss on A2, A3, A4 by IRLS (estimator.robust; ``loss`` linear, huber or cauchy);
+    ``pings``: screen every DVL ping on the ice's inertial velocity (estimator.ping_robust);
+    ``dvl_clock_offset_s``: a known DVL-to-INS clock offset, s, applied (estimator.clock);
+    ``nav_jumps``: INS position jumps "flag"ged or "remove"d (estimator.fault_checks)."""
 
     loss: str = "linear"
     iterations: int = 8
     objectives: tuple[str, ...] = ("A2", "A4")
+    pings: bool = False
+    dvl_clock_offset_s: float = 0.0
+    nav_jumps: str = "flag"
 
     def __post_init__(self) -> None:
         _objective_tuple(self, "objectives", ("A2", "A3", "A4"), "robust losses apply to")
         _choice(self, "loss", ("linear", "huber", "cauchy"))
         _integer(self, "iterations", 1)
+        _flag(self, "pings")
+        _choice(self, "nav_jumps", ("flag", "remove"))
+        if not (_is_number(self.dvl_clock_offset_s) and abs(self.dvl_clock_offset_s) <= 10):
+            _fail(self, "dvl_clock_offset_s", "must be a number of seconds in [-10, 10]")
 
 
 @dataclass(frozen=True)
@@ -450,6 +462,9 @@ _PRESETS: dict[str, tuple[str, FitConfig]] = {
                                heading_elements=1, heading_degree=1, objectives=("A1", "A4", "A5"),
                                pairs=PairsConfig(source="icp", icp_track="ins"),
                                screening=ScreeningConfig(dvl=False))),
+    "robust": ("paper, with every DVL ping screened on the ice's inertial velocity, INS position jumps "
+               "taken out and a Cauchy loss on A2 and A4",
+               FitConfig(name="robust", robust=RobustConfig(loss="cauchy", pings=True, nav_jumps="remove"))),
 }
 
 
