@@ -19,6 +19,14 @@ world is the one case ``base`` (run once, shared by every axis). Then::
     python -m experiments.realism --out /tmp/r --quick --workers 0     # 1 seed, 2 points per axis
     python -m experiments.realism --out reports/realism --summarize    # tables and figures only
 
+``--floor`` adds, for every method, its known-heading floor as a column ``"<method> floor"`` (the same
+run with the true heading given, :mod:`experiments.study_runs`), and the findings a section of each
+method's median against its floor at every point (``--floor-ratio``, default 1.2: issue 18's
+acceptance on every family of the study)::
+
+    python -m experiments.realism --out reports/realism --base paper --seeds 0-2 --methods paper auto \
+        --floor --no-maps --workers 1
+
 Base scenario: ``typical`` when the code has that preset, else ``paper``; ``--quick`` uses ``small``.
 The multibeam axes (sound speed, ray bending, beam timing) change only the multibeam record: their
 runs compute the 3-D map metrics and are read on the map's point-to-keel RMS (``map_rms_m``); with
@@ -72,10 +80,25 @@ def available_methods(methods: Sequence[str]) -> tuple[list[str], list[str]]:
 
 
 def uses_multibeam(method: str) -> bool:
-    """Whether the method's fit reads the multibeam (its loop pairs come from ICP)."""
+    """Whether the method's fit reads the multibeam (its loop pairs come from ICP); a floor's
+    label (``"paper floor"``) is its method's."""
     from estimator import method_preset
 
-    return method_preset(method).pairs.source == "icp"
+    return method_preset(label_method(method)[0]).pairs.source == "icp"
+
+
+def label_method(label: str) -> tuple[str, bool]:
+    """(the method, whether it is its known-heading floor) of a column label."""
+    from experiments.study_runs import FLOOR
+
+    return (label[: -len(FLOOR)], True) if label.endswith(FLOOR) else (label, False)
+
+
+def with_floors(methods: Sequence[str]) -> list[str]:
+    """The methods, then each one's floor label."""
+    from experiments.study_runs import floor_label
+
+    return [*methods, *(floor_label(m) for m in methods)]
 
 
 def skipped_methods(axes: Sequence[Axis], methods: Sequence[str], maps: bool = True) -> dict[str, list[str]]:
@@ -88,7 +111,7 @@ def skipped_methods(axes: Sequence[Axis], methods: Sequence[str], maps: bool = T
 
 def run_path(out: Path, case: str, method: str, seed: int) -> Path:
     """The run file of (case, method, seed): run_one's row plus ``case`` and ``spec``."""
-    return out / "runs" / f"{case}-{method}-seed{seed:03d}.json"
+    return out / "runs" / f"{case}-{method.replace(' ', '-')}-seed{seed:03d}.json"
 
 
 def specs(points: Sequence[PlannedPoint], methods: Sequence[str], seeds: Sequence[int], base: str,
@@ -101,13 +124,15 @@ def specs(points: Sequence[PlannedPoint], methods: Sequence[str], seeds: Sequenc
     for point in points:
         if point.case is None:
             continue
-        for method in methods:
-            if method in skipped.get(point.axis, ()):
+        for label in methods:
+            if label in skipped.get(point.axis, ()):
                 continue
+            method, floor = label_method(label)
             for seed in seeds:
-                out.setdefault((point.case, method, seed), with_scenario_text({
-                    "scenario": base, "scenario_overrides": dict(point.overrides), "method": method,
-                    "seed": seed, "maps": point.maps}, texts))  # a base file's text rides along
+                spec = {"scenario": base, "scenario_overrides": dict(point.overrides), "method": method,
+                        "seed": seed, "maps": point.maps} | ({"known_heading": True} if floor else {})
+                out.setdefault((point.case, label, seed), with_scenario_text(spec, texts))  # a base
+                # file's text rides along
     return out
 
 
@@ -131,34 +156,37 @@ def run_study(out: Path, todo_specs: dict[tuple[str, str, int], dict[str, Any]],
     for (case, method, seed), spec in todo_specs.items():
         path = run_path(out, case, method, seed)
         if not (resume and path.exists()):
-            todo[path.stem] = (case, spec, path)
+            todo[path.stem] = (case, method, spec, path)
     if on_start is not None:
         on_start(len(todo_specs), len(todo_specs) - len(todo))
 
     def on_done(key: str, row: dict[str, Any], wall_seconds: float | None) -> None:
-        case, spec, path = todo[key]
+        case, label, spec, path = todo[key]
         row = json_safe(row)
         row.setdefault("seed", spec["seed"])      # a run whose worker died has only the error
         row.setdefault("method", spec["method"])
-        write_json_atomic(path, row | {"case": case, "spec": spec}, sort_keys=False)
+        write_json_atomic(path, row | {"case": case, "label": label, "spec": spec}, sort_keys=False)
         if progress is not None:
             progress()
 
-    sweep_exec.run_all([(key, spec) for key, (_, spec, _) in todo.items()], on_done, run_fn=run_one,
+    sweep_exec.run_all([(key, spec) for key, (_, _, spec, _) in todo.items()], on_done, run_fn=run_one,
                        workers=workers, scheduler=scheduler)
 
 
 def report(out: Path, points: Sequence[PlannedPoint], axes: Sequence[Axis], methods: Sequence[str],
            seeds: Sequence[int], base: str, missing: Sequence[str],
-           skipped: dict[str, list[str]]) -> str:
-    """Write the tables, figures and findings from the run files in ``out``; return the findings."""
+           skipped: dict[str, list[str]], floor_ratio: float | None = None) -> str:
+    """Write the tables, figures and findings from the run files in ``out``; return the findings.
+    ``methods`` are column labels (a floor's: ``"paper floor"``, a run file's ``label``); with
+    ``floor_ratio`` the findings compare each method with its floor."""
     from experiments import realism_report as rr
 
     wanted = set(seeds)
     rows_by: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    rows = [r for r in load_rows(out) if r.get("seed") in wanted and r.get("method") in methods]
+    rows = [r for r in load_rows(out)
+            if r.get("seed") in wanted and r.get("label", r.get("method")) in methods]
     for row in rows:
-        rows_by.setdefault((row["case"], row["method"]), []).append(row)
+        rows_by.setdefault((row["case"], row.get("label", row["method"])), []).append(row)
     summary = rr.summarise(points, axes, methods, rows_by, skipped)
     header = (f"# Realism study: median [IQR] map RMS (m) over seeds {format_seeds(seeds)}\n\n"
               f"Base scenario `{base}`; one axis at a time, every other key at the base's value.")
@@ -168,6 +196,8 @@ def report(out: Path, points: Sequence[PlannedPoint], axes: Sequence[Axis], meth
     context = {"base": base, "seeds": format_seeds(seeds), "n_runs": len(rows),
                "n_ok": sum(r.get("status") == "ok" for r in rows), "missing_methods": list(missing)}
     text = rr.findings(summary, axes, methods, context)
+    if floor_ratio is not None:
+        text += rr.floor_findings(summary, axes, [m for m in methods if not label_method(m)[1]], floor_ratio)
     (out / "findings.md").write_text(text, encoding="utf-8")
     return text
 
@@ -203,6 +233,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-maps", action="store_true",
                         help="no 3-D map metrics: the multibeam axes (sound speed, ray bending, beam timing) "
                         "run only for methods that fit on ICP pairs, read on rms_warp_m (much faster)")
+    parser.add_argument("--floor", action="store_true",
+                        help="also run each method's known-heading floor (a column '<method> floor') and "
+                        "compare each method with it in the findings")
+    parser.add_argument("--floor-ratio", type=float, default=1.2, metavar="X",
+                        help="with --floor: name the points where a method's median exceeds X × its floor "
+                        "(default 1.2)")
     parser.add_argument("--resume", action="store_true", help="skip the runs whose file exists in --out")
     parser.add_argument("--summarize", action="store_true",
                         help="run nothing: rebuild tables, figures and findings from the run files")
@@ -227,6 +263,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UsageError(f"--methods {' '.join(args.methods)}: none of them is a method of the estimator")
     maps = not (args.no_maps or args.quick)     # --quick: the multibeam only where a fit uses it
     points = plan(axes, base_scenario, quick=args.quick, maps=maps)
+    if args.floor:
+        if not args.floor_ratio > 1:
+            raise UsageError(f"--floor-ratio {args.floor_ratio}: must be > 1")
+        methods = with_floors(methods)
     skipped = skipped_methods(axes, methods, maps=maps)
     todo = specs(points, methods, seeds, base, skipped)
     if args.summarize:
@@ -251,7 +291,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             run_study(out, todo, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                       on_start=on_start, progress=lambda: bar.update(1))
-    text = report(out, points, axes, methods, seeds, base, missing, skipped)
+    text = report(out, points, axes, methods, seeds, base, missing, skipped,
+                  args.floor_ratio if args.floor else None)
     sys.stdout.write(text)
     return 0
 

@@ -309,3 +309,37 @@ def findings(summary: Sequence[Mapping[str, Any]], axes: Sequence[Axis], methods
                          f"{r['n_runs'] - r['n_ok']} of {r['n_runs']} failed: {r['note']}")
         lines.append("")
     return "\n".join(lines)
+
+
+def floor_findings(summary: Sequence[Mapping[str, Any]], axes: Sequence[Axis], methods: Sequence[str],
+                   max_ratio: float) -> str:
+    """The findings' section on the known-heading floor: per method, its median / its floor's median
+    (the column ``"<method> floor"``) at every point where both were measured, and the points
+    where the ratio exceeds ``max_ratio``."""
+    from experiments.study_runs import floor_label
+
+    names = {a.name for a in axes}
+    lines = ["## Against the known-heading floor", "",
+             f"Each method's median / the median of its own fit with the true heading given, at every point "
+             f"where both ran; the points above {max_ratio:g} are named.", ""]
+    floors = {(r["axis"], r["series"], r["point"], r["method"]): r for r in summary
+              if r["status"] == "ok" and r["axis"] in names}
+    for method in methods:
+        ratios = []
+        for r in summary:
+            floor = floors.get((r["axis"], r["series"], r["point"], floor_label(method)))
+            if r["method"] == method and r["status"] == "ok" and floor is not None and floor["median"] > 0:
+                ratios.append((" ".join(filter(None, (r["axis"], r["series"], r["point"]))),
+                               r["median"] / floor["median"]))
+        if not ratios:
+            lines.append(f"- `{method}`: no point with its floor measured.")
+            continue
+        over = [(where, q) for where, q in ratios if q > max_ratio]
+        worst = max(ratios, key=lambda t: t[1])
+        text = (f"- `{method}`: {len(ratios) - len(over)} of {len(ratios)} points within {max_ratio:g} × its "
+                f"floor; worst {worst[1]:.2f} at {worst[0]}")
+        if over:
+            text += "; above: " + ", ".join(f"{where} ({q:.2f})" for where, q in over)
+        lines.append(text + ".")
+    lines.append("")
+    return "\n".join(lines)

@@ -157,7 +157,8 @@ def _fit_columns(estimate) -> dict[str, Any]:
     row: dict[str, Any] = {"pair_source": diagnostics.get("pair_source")}
     if "icp_failed" in diagnostics:
         row["icp_failed"] = bool(diagnostics["icp_failed"])
-    for name in ("outer_iterations", "inner_solves", "converged", "condition_estimate"):
+    for name in ("outer_iterations", "inner_solves", "converged", "condition_estimate", "variance_factor",
+                 "loop_rate_rad_s"):
         if name in diagnostics:
             row[name] = diagnostics[name]
     screening = diagnostics.get("screening") or {}
