@@ -23,10 +23,11 @@ Outputs::
 A method *breaks* at the first rate of a series where its median exceeds ``--break-ratio`` (default
 2) × its floor's median, or where more than half of its runs fail (an infinite median). The why is
 read from the runs (:mod:`experiments.rotation_why`): the failures' messages (no loop-closure
-pairs), the heading error against the truth, the fit's a-posteriori variance factor (its
-residuals against the stated noise: a heading spline too stiff to follow the rotation leaves
-large residuals), and the loop pairs (how many, and the point-to-point gap to the true partner
-against the pass-to-pass gap the fit sees: a wrong partner slips along the wall).
+pairs), the heading error against the truth, the fit's residuals against the survey's stated noise
+(χ² per degree of freedom of the DVL displacements, Eq. 10, and of the loop pairs: a heading
+spline too stiff to follow the rotation leaves large DVL residuals), the heading spline's own
+misfit to the true heading, and the loop pairs (how many, and the point-to-point gap to the true
+partner against the pass-to-pass gap the fit sees: a wrong partner slips along the wall).
 Truth is used only to evaluate (the map error, the heading error, the true-partner gap).
 """
 
@@ -66,10 +67,10 @@ METHODS = ("paper", "matched")
 BREAK_RATIO = 2.0
 RATE_KEY = "motion.heading_rate_range_deg_h"
 REVERSAL_KEY = "motion.reversal_count_range"
-EXTRAS = ("heading_rmse_deg", "variance_factor", "n_pairs", "loop_gap_rms_m", "loop_gap_p2p_rms_m",
-          "fit_seconds")
+EXTRAS = ("heading_rmse_deg", "A3_chi2_per_dof", "A4_chi2_per_dof", "variance_factor", "n_pairs",
+          "loop_gap_rms_m", "loop_gap_p2p_rms_m", "fit_seconds")
 COLUMNS = ("series", "reversals", "rate_deg_h", "label", "method", "is_floor", "n", "n_ok", "n_failed",
-           "n_missing", "median", "q25", "q75", "floor_median", "ratio_to_floor",
+           "n_missing", "n_no_survey", "median", "q25", "q75", "floor_median", "ratio_to_floor",
            *(f"median_{k}" for k in EXTRAS), "errors")
 
 
@@ -189,15 +190,17 @@ def markdown(plan: Plan, summary: Sequence[Mapping[str, Any]], break_ratio: floa
                   "|---:|" + "---|" * len(labels) + "---:|" * len(floored)]
         for rate in dict.fromkeys(r["rate_deg_h"] for r in summary if r["series"] == series):
             cells = {r["label"]: r for r in summary if r["series"] == series and r["rate_deg_h"] == rate}
-            text = [f"{study_runs.fmt(c['median'])} [{study_runs.fmt(c['q25'])}–{study_runs.fmt(c['q75'])}]"
-                    f" n={c['n_ok']}/{c['n'] + c['n_missing']}" for c in (cells[lab] for lab in labels)]
+            text = [study_runs.cell_text(cells[lab]) for lab in labels]
             ratios = [study_runs.fmt(cells[m]["ratio_to_floor"], 2) for m in floored]
             lines.append(f"| {rate:g} | " + " | ".join(text + ratios) + " |")
+        lines += ["", f"Diagnostics ({series}; medians over the ok runs):", ""]
+        lines += rotation_why.diagnostics_table(summary, plan.methods, plan.floors, series)
         lines.append("")
     lines += ["## Where each method breaks, and why", "",
               f"A method breaks at the first rate where its median exceeds {break_ratio:g} × its floor "
               "(or more than half of its runs fail). The why is read from the runs: failures, the heading "
-              "error against the truth, the fit's variance factor, the loop pairs.", ""]
+              "error against the truth, the fit's residuals against the stated noise, the heading spline's "
+              "misfit to the true heading, the loop pairs.", ""]
     lines += rotation_why.findings(summary, plan.methods, plan.floors, break_ratio)
     return "\n".join(lines) + "\n"
 

@@ -9,9 +9,11 @@ the lowest rate's:
 
 - failures: how many runs failed, and their messages (e.g. no loop-closure pairs);
 - the heading: the median RMS heading error against the truth (``heading_rmse_deg``, after the
-  constant gauge offset), and the fit's a-posteriori variance factor (its weighted residuals
-  against the survey's stated noise, truth-free): both growing means the heading model cannot
-  follow the rotation;
+  constant gauge offset), and the fit's residuals: the χ² per degree of freedom of the DVL
+  displacement rows (A3, Eq. 10, where the heading enters the integral) against the survey's
+  stated noise, truth-free (runs without it: the a-posteriori variance factor, which a method
+  with variance components holds at 1); both growing means the heading model cannot follow the
+  rotation;
 - the loop pairs: their number, and the point-to-point gap to the true partner against the
   pass-to-pass gap the fit minimises: the first much larger means pairs that slip along the wall
   (wrong partners that the fit closes perfectly);
@@ -42,6 +44,12 @@ def _growth(row: Mapping[str, Any], ref: Mapping[str, Any], key: str) -> float:
     return ratio(row.get(f"median_{key}", math.nan), ref.get(f"median_{key}", math.nan))
 
 
+def residual_key(row: Mapping[str, Any]) -> str:
+    """The residual diagnostic a row has: A3's χ²/dof, else the variance factor (older runs)."""
+    has_a3 = math.isfinite(row.get("median_A3_chi2_per_dof", math.nan))
+    return "A3_chi2_per_dof" if has_a3 else "variance_factor"
+
+
 def break_point(rows: Sequence[Mapping[str, Any]], break_ratio: float) -> Mapping[str, Any] | None:
     """The first row (by rate) that breaks, or None."""
     first = rows[0]["median"] if rows else math.nan
@@ -63,10 +71,12 @@ def evidence(row: Mapping[str, Any], ref: Mapping[str, Any], floor_rows: Mapping
     h, h0 = row.get("median_heading_rmse_deg", math.nan), ref.get("median_heading_rmse_deg", math.nan)
     if math.isfinite(h):
         out.append(f"heading error {fmt(h0, 2)}° → {fmt(h, 2)}° (×{fmt(ratio(h, h0), 2)})")
-    vf = _growth(row, ref, "variance_factor")
-    if math.isfinite(vf):
-        out.append(f"variance factor {fmt(ref.get('median_variance_factor'), 3)} → "
-                   f"{fmt(row.get('median_variance_factor'), 3)} (×{fmt(vf, 2)})")
+    key = residual_key(row)
+    growth = _growth(row, ref, key)
+    if math.isfinite(growth):
+        name = "DVL residual χ²/dof" if key.startswith("A3") else "variance factor"
+        out.append(f"{name} {fmt(ref.get(f'median_{key}'), 3)} → {fmt(row.get(f'median_{key}'), 3)} "
+                   f"(×{fmt(growth, 2)})")
     pairs, pairs0 = row.get("median_n_pairs", math.nan), ref.get("median_n_pairs", math.nan)
     if math.isfinite(pairs):
         out.append(f"{fmt(pairs0, 3)} → {fmt(pairs, 3)} loop pairs")
@@ -86,7 +96,7 @@ def verdict(row: Mapping[str, Any], ref: Mapping[str, Any], floor_rows: Mapping[
             ) -> str:
     """The likeliest cause, by rules read in order: most runs failed → the loop pairs; the spline
     fitted to the true heading misses it by >= COARSE × the method's heading error → the spline is
-    too coarse; the heading error and the variance factor both grow by > GROWTH → the heading
+    too coarse; the heading error and the DVL residuals both grow by > GROWTH → the heading
     model; the true-partner gap above SLIP × the pass-to-pass gap (and SLIP_MIN_M) → wrong pairs;
     the floor grows by > GROWTH → not the heading; else no single cause stands out."""
     if row["n_failed"] * 2 > row["n"]:
@@ -98,7 +108,7 @@ def verdict(row: Mapping[str, Any], ref: Mapping[str, Any], floor_rows: Mapping[
     if math.isfinite(spline) and math.isfinite(heading) and heading > 0 and spline >= COARSE * heading:
         causes.append("the heading spline is too coarse for this rotation (even fitted to the true heading "
                       f"it misses by {fmt(spline, 2)}°)")
-    if _growth(row, ref, "heading_rmse_deg") > GROWTH and _growth(row, ref, "variance_factor") > GROWTH:
+    if _growth(row, ref, "heading_rmse_deg") > GROWTH and _growth(row, ref, residual_key(row)) > GROWTH:
         causes.append("the heading model cannot follow the rotation (heading error and residuals grow)")
     p2p, gap = row.get("median_loop_gap_p2p_rms_m", math.nan), row.get("median_loop_gap_rms_m", math.nan)
     if math.isfinite(p2p) and math.isfinite(gap) and p2p > max(SLIP * gap, SLIP_MIN_M):
@@ -144,4 +154,32 @@ def findings(summary: Sequence[Mapping[str, Any]], methods: Sequence[str], floor
                              f"{fmt(worst['ratio_to_floor'], 2)} × its floor. Why: "
                              f"{verdict(worst, ref, floor_rows)}. "
                              + "; ".join(evidence(worst, ref, floor_rows)) + ".")
+    return lines
+
+
+def diagnostics_table(summary: Sequence[Mapping[str, Any]], methods: Sequence[str],
+                      floors: Mapping[str, str | None], series: str) -> list[str]:
+    """One series' diagnostics, a row per (rate, method): the medians over the ok runs of the
+    heading error (deg, against the truth), the heading spline's misfit to the true heading (the
+    floor's heading error, deg), χ²/dof of the DVL rows (A3) and the pairs (A4) against the stated
+    noise, the variance factor, the loop pairs, the gaps (m), and the failures."""
+    lines = ["| rate (deg/h) | method | heading error (°) | spline misfit (°) | DVL χ²/dof | pair χ²/dof | "
+             "variance factor | pairs | gap to true partner (m) | pass-to-pass gap (m) | failed |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for rate in dict.fromkeys(r["rate_deg_h"] for r in summary if r["series"] == series):
+        cells = {r["label"]: r for r in summary if r["series"] == series and r["rate_deg_h"] == rate}
+        for method in methods:
+            row = cells.get(method)
+            if row is None:
+                continue
+            ref = floors.get(method)
+            floor = cells.get(floor_label(ref)) if ref is not None else None
+            misfit = floor.get("median_heading_rmse_deg", math.nan) if floor is not None else math.nan
+            lines.append(f"| {rate:g} | `{method}` | {fmt(row.get('median_heading_rmse_deg'), 2)} | "
+                         f"{fmt(misfit, 3)} | {fmt(row.get('median_A3_chi2_per_dof'))} | "
+                         f"{fmt(row.get('median_A4_chi2_per_dof'))} | "
+                         f"{fmt(row.get('median_variance_factor'))} | "
+                         f"{fmt(row.get('median_n_pairs'), 0)} | "
+                         f"{fmt(row.get('median_loop_gap_p2p_rms_m'), 2)} | "
+                         f"{fmt(row.get('median_loop_gap_rms_m'), 2)} | {row['n_failed']}/{row['n']} |")
     return lines

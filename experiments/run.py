@@ -142,6 +142,7 @@ def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
 
             row.update(evaluate_map(estimate, survey, truth))
         row.update(_fit_columns(estimate))
+        row.update(_residual_columns(estimate, survey))
         row.update(_false_pair_counts(estimate, truth))
         row["warnings"] = "; ".join(map(str, estimate.diagnostics.get("warnings", ())))
         row["status"] = "ok"
@@ -168,6 +169,19 @@ def _fit_columns(estimate) -> dict[str, Any]:
     for name, count in (diagnostics.get("rejected") or {}).items():
         row[f"n_{name}"] = count
     return row
+
+
+def _residual_columns(estimate, survey) -> dict[str, float]:
+    """``A1_chi2_per_dof`` … : each objective's χ² per degree of freedom against the survey's stated
+    noise (:func:`estimator.diagnostics.objective_chi2`, truth-free): how well the fitted motion
+    explains the data, whatever the method's own weights. A diagnostic: never fails the run."""
+    try:
+        from estimator.diagnostics import objective_chi2
+
+        chi2, _, _ = objective_chi2(estimate, survey)
+    except Exception:  # a diagnostic that cannot be computed is left out
+        return {}
+    return {f"{name}_chi2_per_dof": c.chi2_per_dof for name, c in chi2.items()}
 
 
 # ---- survey files (no truth) --------------------------------------------------------------------

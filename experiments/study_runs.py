@@ -11,8 +11,10 @@ version, written atomically; ``resume`` skips the keys whose file exists). So a 
 resumed after a crash, and a summary reads the run files back by spec.
 
 Statistics (:func:`cell_stats`): a failed run gave no map, so it counts as an infinite error; the
-median of a cell is then finite only while fewer than half of its seeds failed. A missing run
-(not computed yet) is left out and counted.
+median of a cell is then finite only while fewer than half of its seeds failed. A run whose
+*simulation* failed (no survey exists: e.g. the DVL found no ice within its range on that seed's
+outline; its row has no ``simulate_seconds``) says nothing about the method: it is left out and
+counted as ``n_no_survey``. A missing run (not computed yet) is left out and counted.
 """
 
 from __future__ import annotations
@@ -131,14 +133,18 @@ def _value(row: Mapping[str, Any], key: str) -> float:
 def cell_stats(rows: Sequence[Mapping[str, Any]], missing: int = 0, metric: str = METRIC,
                extras: Sequence[str] = ()) -> dict[str, Any]:
     """Median and quartiles of ``metric`` over a cell's rows, a failed run (status not ok, or no
-    finite metric) counting as +inf; the failures' messages by count; the medians of ``extras``
-    over the ok runs (NaN when none has it)."""
+    finite metric) counting as +inf and a run whose simulation failed left out; the messages of
+    both by count; the medians of ``extras`` over the ok runs (NaN when none has it)."""
+    no_survey = [r for r in rows if r.get("status") != "ok" and math.isnan(_value(r, "simulate_seconds"))]
+    rows = [r for r in rows if not any(r is x for x in no_survey)]
     vals = [(_value(r, metric) if r.get("status") == "ok" else math.nan) for r in rows]
     failed = [r for r, v in zip(rows, vals, strict=True) if math.isnan(v)]
     errors = Counter(str(r.get("error") or f"no finite {metric}") for r in failed)
     x = np.array([math.inf if math.isnan(v) else v for v in vals])
     out: dict[str, Any] = {"n": len(rows), "n_ok": len(rows) - len(failed), "n_failed": len(failed),
-                           "n_missing": missing, "errors": dict(errors.most_common())}
+                           "n_missing": missing, "n_no_survey": len(no_survey),
+                           "errors": dict(errors.most_common()),
+                           "no_survey_errors": dict(Counter(str(r.get("error")) for r in no_survey))}
     # quartiles by order statistics ("lower"/"higher"): interpolating towards an inf gives NaN
     out["median"] = float(np.median(x)) if x.size else math.nan
     out["q25"] = float(np.percentile(x, 25, method="lower")) if x.size else math.nan
@@ -170,6 +176,14 @@ def fmt(value: Any, digits: int = 3) -> str:
             return f"{value:.2e}"
         return f"{value:.0f}" if size >= 100 else f"{value:.1f}" if size >= 10 else f"{value:.{digits}f}"
     return str(value)
+
+
+def cell_text(stats: Mapping[str, Any]) -> str:
+    """``median [q25–q75] n=ok/runs`` of :func:`cell_stats`, or ``not run`` when no run has."""
+    if not stats["n"]:
+        return "no survey" if stats.get("n_no_survey") else f"not run (0/{stats['n_missing']})"
+    return (f"{fmt(stats['median'])} [{fmt(stats['q25'])}–{fmt(stats['q75'])}] "
+            f"n={stats['n_ok']}/{stats['n'] + stats['n_missing']}")
 
 
 def errors_text(errors: Mapping[str, int], limit: int = 160) -> str:

@@ -61,9 +61,9 @@ REFERENCE = "paper"
 MAX_FLOOR_RATIO = 1.2
 MAX_REFERENCE_RATIO = 1.05
 EXTRAS = ("heading_rmse_deg", "n_pairs", "loop_gap_p2p_rms_m", "fit_seconds")
-COLUMNS = ("family", "label", "method", "is_floor", "n", "n_ok", "n_failed", "n_missing", "median", "q25",
-           "q75", "floor_median", "reference_median", "ratio_to_floor", "ratio_to_reference", "verdict",
-           *(f"median_{k}" for k in EXTRAS), "errors")
+COLUMNS = ("family", "label", "method", "is_floor", "n", "n_ok", "n_failed", "n_missing", "n_no_survey",
+           "median", "q25", "q75", "floor_median", "reference_median", "ratio_to_floor", "ratio_to_reference",
+           "verdict", *(f"median_{k}" for k in EXTRAS), "errors")
 
 
 @dataclass(frozen=True)
@@ -183,7 +183,7 @@ def markdown(plan: Plan, summary: Sequence[Mapping[str, Any]], thresholds: Thres
         if row["is_floor"]:
             continue
         cells = [f"`{row['family']}`", f"`{row['label']}`", f"{row['n_ok']}/{row['n'] + row['n_missing']}",
-                 f"{fmt(row['median'])} [{fmt(row['q25'])}–{fmt(row['q75'])}]", fmt(row["floor_median"]),
+                 study_runs.cell_text(row).rsplit(" n=", 1)[0], fmt(row["floor_median"]),
                  fmt(row["ratio_to_floor"], 2), fmt(row["ratio_to_reference"], 2), row["verdict"]]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "## Per method", ""]
@@ -195,8 +195,13 @@ def markdown(plan: Plan, summary: Sequence[Mapping[str, Any]], thresholds: Thres
                      + (f"; fails on {', '.join(f'`{f}`' for f in failed)}" if failed else "") + ".")
     errors = [(r["family"], r["label"], r["errors"]) for r in summary if r["errors"]]
     if errors:
-        lines += ["", "## Failed runs", ""]
+        lines += ["", "## Failed runs (each an infinite error)", ""]
         lines += [f"- `{f}`, `{lab}`: {study_runs.errors_text(e, 300)}" for f, lab, e in errors]
+    no_survey = {(r["family"], study_runs.errors_text(r["no_survey_errors"], 300)) for r in summary
+                 if r["no_survey_errors"]}
+    if no_survey:
+        lines += ["", "## Seeds without a survey (the simulation failed; left out of every method)", ""]
+        lines += [f"- `{f}`: {text}" for f, text in sorted(no_survey)]
     missing = sum(r["n_missing"] for r in summary)
     if missing:
         lines += ["", f"{missing} runs have not run yet (resume the study to compute them)."]

@@ -25,7 +25,7 @@ def fake_run_one(spec):
     rate = mean_rate(spec)
     reversals = spec["scenario_overrides"][REVERSAL_KEY][0]
     row = {"scenario": spec["scenario"], "method": spec["method"], "seed": spec["seed"], "status": "ok",
-           "known_heading": spec.get("known_heading", False), "error": ""}
+           "known_heading": spec.get("known_heading", False), "error": "", "simulate_seconds": 0.0}
     if spec.get("known_heading"):
         return row | {"rms_warp_m": 0.4 + 0.001 * spec["seed"], "heading_rmse_deg": 0.0,
                       "variance_factor": 400.0, "n_pairs": 60, "loop_gap_rms_m": 0.2,
@@ -67,8 +67,8 @@ def test_plan_runs_the_zero_rate_world_once_and_pairs_every_method_with_its_floo
 
 
 def test_a_failed_run_is_an_infinite_error_and_the_quartiles_stay_defined():
-    ok = {"status": "ok", "rms_warp_m": 1.0}
-    bad = {"status": "error", "error": "EstimatorError: no loop-closure pairs"}
+    ok = {"status": "ok", "rms_warp_m": 1.0, "simulate_seconds": 1.0}
+    bad = {"status": "error", "error": "EstimatorError: no loop-closure pairs", "simulate_seconds": 1.0}
     s = study_runs.cell_stats([ok, ok | {"rms_warp_m": 3.0}, bad])
     assert (s["median"], s["n_ok"], s["n_failed"]) == (3.0, 2, 1)
     assert s["q25"] == 1.0 and math.isinf(s["q75"])
@@ -77,6 +77,12 @@ def test_a_failed_run_is_an_infinite_error_and_the_quartiles_stay_defined():
     assert math.isinf(s["median"]) and s["n_missing"] == 2
     assert study_runs.cell_stats([ok | {"rms_warp_m": None}])["n_failed"] == 1   # no finite metric
     assert math.isnan(study_runs.cell_stats([])["median"])
+    # a run whose simulation failed (no simulate_seconds) has no survey: left out, counted apart
+    no_survey = {"status": "error", "error": "RayMissError: no ice within range", "simulate_seconds": None}
+    s = study_runs.cell_stats([ok, no_survey, ok | {"rms_warp_m": 2.0}])
+    assert (s["n"], s["n_no_survey"], s["median"]) == (2, 1, 1.5)
+    assert s["no_survey_errors"] == {"RayMissError: no ice within range": 1} and s["errors"] == {}
+    assert study_runs.cell_text(study_runs.cell_stats([no_survey])) == "no survey"
     assert math.isnan(study_runs.ratio(1.0, math.inf)) and math.isinf(study_runs.ratio(math.inf, 2.0))
 
 

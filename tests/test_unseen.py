@@ -39,11 +39,13 @@ def fake_run_one(spec):
     """Instant runs with the numbers of KNOWN (family told by its stand-off override)."""
     family = "hard" if "vehicle.standoff_m" in spec["scenario_overrides"] else "easy"
     paper, matched, floor = KNOWN[family]
-    value = floor if spec.get("known_heading") else {"paper": paper, "matched": matched}[spec["method"]]
     if spec["method"] == "baseline":
-        return {"status": "error", "error": "EstimatorError: no loop-closure pairs", "method": "baseline"}
+        return {"status": "error", "error": "EstimatorError: no loop-closure pairs", "method": "baseline",
+                "simulate_seconds": 0.0}
+    value = floor if spec.get("known_heading") else {"paper": paper, "matched": matched}[spec["method"]]
     return {"method": spec["method"], "seed": spec["seed"], "status": "ok", "error": "",
-            "rms_warp_m": value + 0.001 * spec["seed"], "heading_rmse_deg": 0.1, "n_pairs": 50}
+            "simulate_seconds": 0.0, "rms_warp_m": value + 0.001 * spec["seed"], "heading_rmse_deg": 0.1,
+            "n_pairs": 50}
 
 
 @pytest.fixture
