@@ -197,7 +197,8 @@ def report(out: Path, points: Sequence[PlannedPoint], axes: Sequence[Axis], meth
                "n_ok": sum(r.get("status") == "ok" for r in rows), "missing_methods": list(missing)}
     text = rr.findings(summary, axes, methods, context)
     if floor_ratio is not None:
-        text += rr.floor_findings(summary, axes, [m for m in methods if not label_method(m)[1]], floor_ratio)
+        text += "\n" + rr.floor_findings(summary, axes, [m for m in methods if not label_method(m)[1]],
+                                         floor_ratio)
     (out / "findings.md").write_text(text, encoding="utf-8")
     return text
 

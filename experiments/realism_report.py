@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from experiments.realism_axes import Axis, PlannedPoint
+from experiments.study_runs import FLOOR
 from experiments.sweep_plots import method_colours
 
 EXTRA_METRICS = ("rms_warp_m", "map_rms_m", "loop_gap_rms_m", "loop_gap_p2p_rms_m", "heading_rmse_deg")
@@ -268,7 +269,8 @@ def findings(summary: Sequence[Mapping[str, Any]], axes: Sequence[Axis], methods
         for series, _ in axis.series:
             winners = []
             for label in dict.fromkeys(r["point"] for r in measured if r["series"] == series):
-                cells = [r for r in measured if r["series"] == series and r["point"] == label]
+                cells = [r for r in measured if r["series"] == series and r["point"] == label
+                         and not r["method"].endswith(FLOOR)]    # a floor is not a method
                 if len(cells) >= 2:
                     winners.append((label, min(cells, key=lambda r: r["median"])["method"]))
             if winners and len({w for _, w in winners}) > 1:

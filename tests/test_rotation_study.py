@@ -33,8 +33,8 @@ def fake_run_one(spec):
     if reversals == 2 and rate >= 100:
         return row | {"status": "error", "error": "EstimatorError: no loop-closure pairs"}
     rms = (0.5 + (rate / 100) ** 2) * (10 if reversals and rate else 1) + 0.01 * spec["seed"]
-    return row | {"rms_warp_m": rms, "heading_rmse_deg": 0.05 + rate / 10,
-                  "variance_factor": 500 * (1 + rate / 10), "n_pairs": 60 - rate / 10, "loop_gap_rms_m": 0.3,
+    return row | {"rms_warp_m": rms, "heading_rmse_deg": 0.05 + rate / 10, "A3_chi2_per_dof": 0.4 + rate / 10,
+                  "variance_factor": 500.0, "n_pairs": 60 - rate / 10, "loop_gap_rms_m": 0.3,
                   "loop_gap_p2p_rms_m": 0.4}
 
 
@@ -101,7 +101,8 @@ def test_break_points_and_their_why_on_known_runs(tmp_path, fake_runs):
     text = (out / "rotation.md").read_text(encoding="utf-8")
     # no reversals: 0.75/0.4 < 2 at 50, 1.5/0.4 > 2 at 100; heading error and residuals grow
     assert "- `paper`, no reversals: breaks at 100 deg/h" in text
-    assert "the heading model cannot follow the rotation" in text
+    assert "the heading model cannot follow the rotation" in text      # read on A3's χ², not the
+    assert "DVL residual χ²/dof 0.400 → 10.4 (×26.0)" in text           # (constant) variance factor
     # 2 reversals: 10 × 0.75 at 50; every run fails from 100 on: the worst point names the pairs
     assert "- `paper`, 2 reversals: breaks at 50 deg/h" in text
     assert "the loop pairs: most runs failed" in text and "no loop-closure pairs" in text
