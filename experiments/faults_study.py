@@ -13,7 +13,10 @@ Cases (scenario ``paper`` unless named): ``paper`` and ``full`` on the same surv
 the true heading given (the floor), also on ``paper-physical`` (the other DVL noise model); the
 robust fit (``paper`` + Cauchy IRLS on A2/A4 + DVL screening) on clean data and with 5 % DVL outliers
 at 10 σ, one 60 s dropout, sentinels + duplicated + jittered timestamps, and survey loop closures with
-10 % false pairs; the same without robustness for comparison.
+10 % false pairs; the same without robustness for comparison. Faults as real missions have them
+(``paper``): false pairs 3–20 m from the true partner, 5 % DVL outliers at 3 σ and 5 σ, GPS fixes
+of σ 5 m and one gross fix, a DVL clock offset and drift, an INS jump, an abort before the loop
+closes, multibeam water-column and second-side returns.
 """
 
 from __future__ import annotations
@@ -53,6 +56,19 @@ DIRTY_TIME = {"faults.dvl_sentinel_fraction": 0.02, "faults.duplicate_fraction":
 LOOPS = {"faults.loop_closures": True}
 FALSE_LOOPS = {"faults.loop_closures": True, "faults.false_pair_fraction": 0.1}
 DENSE = {"faults.loop_closure_spacing_s": 2.0}   # ≈ 65 detections over the overlap instead of ≈ 13
+# faults as real missions have them (docs/simulation.md, "Faults as real missions have them")
+NEAR_FALSE_LOOPS = FALSE_LOOPS | {"faults.false_pair_min_offset_m": 3.0,
+                                  "faults.false_pair_max_offset_m": 20.0}
+GPS_SIGMA = {"faults.gps_fix_sigma_m": 5.0}
+GPS_GROSS = {"faults.gps_gross_fix_m": 50.0, "faults.gps_gross_fix": "end"}
+CLOCK = {"faults.dvl_clock_offset_s": 0.5}
+CLOCK_DRIFT = {"faults.dvl_clock_offset_s": 0.1, "faults.dvl_clock_drift_ppm": 100.0}
+INS_JUMP = {"faults.ins_jump_m": 10.0, "faults.ins_jump_at_fraction": 0.5}
+ABORT = {"faults.abort_fraction": 0.85}   # before the loop closes: no overlap
+WATER_COLUMN = {"faults.multibeam_water_column_fraction": 0.02}
+SECOND_SIDE = {"faults.multibeam_second_side_fraction": 0.02}
+OUTLIERS_3 = {"faults.dvl_outlier_fraction": 0.05, "faults.dvl_outlier_sigma": 3.0}
+OUTLIERS_5 = {"faults.dvl_outlier_fraction": 0.05, "faults.dvl_outlier_sigma": 5.0}
 
 CASES: dict[str, dict[str, Any]] = {
     "paper": {"method": "paper"},
@@ -84,6 +100,18 @@ CASES: dict[str, dict[str, Any]] = {
                                  "scenario_overrides": LOOPS | DENSE},
     "robust_loops_false_dense": {"method": "paper", "method_overrides": ROBUST | {"pairs.source": "survey"},
                                  "scenario_overrides": FALSE_LOOPS | DENSE},
+    "robust_loops_false_near": {"method": "paper", "method_overrides": ROBUST | {"pairs.source": "survey"},
+                                "scenario_overrides": NEAR_FALSE_LOOPS},
+    "paper_outliers_3sigma": {"method": "paper", "scenario_overrides": OUTLIERS_3},
+    "paper_outliers_5sigma": {"method": "paper", "scenario_overrides": OUTLIERS_5},
+    "paper_gps_sigma5": {"method": "paper", "scenario_overrides": GPS_SIGMA},
+    "paper_gps_gross": {"method": "paper", "scenario_overrides": GPS_GROSS},
+    "paper_clock_offset": {"method": "paper", "scenario_overrides": CLOCK},
+    "paper_clock_drift": {"method": "paper", "scenario_overrides": CLOCK_DRIFT},
+    "paper_ins_jump": {"method": "paper", "scenario_overrides": INS_JUMP},
+    "paper_abort": {"method": "paper", "scenario_overrides": ABORT},
+    "paper_mb_water_column": {"method": "paper", "scenario_overrides": WATER_COLUMN},
+    "paper_mb_second_side": {"method": "paper", "scenario_overrides": SECOND_SIDE},
 }
 NEES_CASE = "full"
 
@@ -104,6 +132,18 @@ RATIOS = [
      "robust_loops_clean_dense", 1.20),
     ("sentinels + duplicated + jittered times + lock loss / clean", "robust_sentinels_dups",
      "robust_clean", None),
+    ("10 % false loop pairs 3-20 m from the true partner, robust / clean pairs", "robust_loops_false_near",
+     "robust_loops_clean", 1.20),
+    ("5 % outliers at 3 sigma / clean", "paper_outliers_3sigma", "paper", 1.15),
+    ("5 % outliers at 5 sigma / clean", "paper_outliers_5sigma", "paper", 1.15),
+    ("GPS fixes with sigma 5 m / exact fixes", "paper_gps_sigma5", "paper", 1.20),
+    ("DVL clock 0.5 s late / clean", "paper_clock_offset", "paper", 1.10),
+    ("DVL clock 0.1 s + 100 ppm / clean", "paper_clock_drift", "paper", None),
+    ("one gross GPS fix (50 m) / clean (flag or refuse; else <= 2)", "paper_gps_gross", "paper", None),
+    ("INS jump of 10 m / clean (flag or refuse; else <= 2)", "paper_ins_jump", "paper", None),
+    ("aborted at 85 %, no overlap / clean (flag or refuse)", "paper_abort", "paper", None),
+    ("2 % multibeam water-column returns / clean", "paper_mb_water_column", "paper", None),
+    ("2 % multibeam beams tried for a second side / clean", "paper_mb_second_side", "paper", None),
 ]
 
 

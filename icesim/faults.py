@@ -26,6 +26,10 @@ DVL faults, applied in this order to the pings of the ping clock (``icesim.senso
    mode "lock_loss" sets every component of range_v_m and vel_v_m_s to −32768.0.
 4. time jitter (``time_jitter_s``): t_logged = t + clip(σ z, ±0.4 × ping interval), z ~ N(0, 1),
    then clipped to the nav record's span. The clip keeps the order strict.
+4b. clock (``dvl_clock_offset_s``, ``dvl_clock_drift_ppm``): the DVL stamps its pings on its own
+   clock, t_logged += offset + drift × 1e-6 × t (t the true time); a ping whose logged time leaves
+   the nav record's span is not logged (as a dropped ping). The truth keeps the true times
+   (``Truth.dvl_t_true_s``).
 5. duplicates (``duplicate_fraction`` of the ping clock; a dropped ping is not duplicated): an
    identical copy, same logged time, follows the ping.
 
@@ -45,7 +49,9 @@ Every ``round(loop_closure_spacing_s × rate)``-th overlap ping is projected ont
 polyline of true ice points (``truth.dvl_point_b_m``); pairs closer than
 :data:`PAIR_MAX_DISTANCE_M` are kept, with t_early interpolated between the two early pings. A
 fraction ``false_pair_fraction`` get a wrong t_early, uniform in ice distance over the early pass
-at least :data:`FALSE_MIN_SEPARATION_M` from the true partner. Pair times are on the true clock
+at least ``false_pair_min_offset_m`` (default 50 m, :data:`FALSE_MIN_SEPARATION_M`) and, if
+``false_pair_max_offset_m`` > 0, at most that far from the true partner (uniform over both sides'
+admissible intervals, clipped to the early pass). Pair times are on the true clock
 (the front end stamps its own detections; DVL time jitter does not enter), and only pairs inside
 the logged DVL span are kept. Pairs are kept through DVL dropouts (the front end does not need
 the DVL).
@@ -61,7 +67,9 @@ from scipy.integrate import cumulative_trapezoid
 from icesim.scenario import Dvl, Faults, ScenarioError
 
 FAULT_KINDS = ("dvl_outlier", "dvl_dropout", "dvl_sentinel", "time_jitter", "duplicate",
-               "multibeam_spike", "loop_closure")
+               "multibeam_spike", "loop_closure", "gps_fix", "ins_jump", "multibeam_water_column",
+               "multibeam_second_side")
+"""One child stream each; new kinds are appended, so the older kinds' children do not change."""
 
 RDI_NO_DATA = -32768.0
 """The value written for "no data" (one of ``estimator.io.DVL_SENTINELS``)."""
@@ -71,15 +79,17 @@ FAULT_OUTLIER = 1
 FAULT_SENTINEL = 2
 FAULT_LOCK_LOSS = 4
 FAULT_DUPLICATE = 8  # the inserted copy
-# Truth.multibeam_fault_flags bit.
+# Truth.multibeam_fault_flags bits.
 FAULT_SPIKE = 1
+FAULT_WATER_COLUMN = 2
+FAULT_SECOND_SIDE = 4
 
 JITTER_CLIP_FRACTION = 0.4      # of the ping interval
 DROPOUT_REGION = (0.1, 0.9)     # drawn dropout windows lie in this fraction of the mission
 EARLY_FRACTION = 0.3            # = estimator FitConfig.loop_early_fraction's default
 LATE_FRACTION = 0.3             # = estimator FitConfig.loop_late_fraction's default
 PAIR_MAX_DISTANCE_M = 2.0
-FALSE_MIN_SEPARATION_M = 50.0
+FALSE_MIN_SEPARATION_M = 50.0  # = Faults.false_pair_min_offset_m's default
 MIN_SPIKED_RANGE_M = 1e-3
 
 
@@ -199,6 +209,9 @@ def apply_dvl_faults(t_s: np.ndarray, range_v_m: np.ndarray, vel_v_m_s: np.ndarr
         cap = JITTER_CLIP_FRACTION * ping_interval_s
         z = rngs["time_jitter"].standard_normal(n)
         t_log = np.clip(t_log + np.clip(faults.time_jitter_s * z, -cap, cap), *t_bounds_s)
+    if faults.clock_error:  # 4b: the DVL's own clock; pings stamped outside the nav span are lost
+        t_log = t_log + faults.dvl_clock_offset_s + 1e-6 * faults.dvl_clock_drift_ppm * t_s
+        keep &= (t_log >= t_bounds_s[0]) & (t_log <= t_bounds_s[1])
     dup = np.zeros(n, dtype=bool)
     if faults.duplicate_fraction > 0:
         dup[pick(rngs["duplicate"], n, faults.duplicate_fraction)] = True
@@ -302,18 +315,23 @@ def loop_closure_pairs(t_s: np.ndarray, point_b_m: np.ndarray, vel_v_m_s: np.nda
         s_lo = float(np.interp(max(float(t_s[early[0]]), t_span_s[0]), t_s, s))
         s_hi = float(s[early[-1]])
         s_true = np.interp(t_true[wrong], t_s, s)
-        below_hi = np.minimum(s_true - FALSE_MIN_SEPARATION_M, s_hi)
-        above_lo = np.maximum(s_true + FALSE_MIN_SEPARATION_M, s_lo)
-        len_below = np.maximum(below_hi - s_lo, 0.0)
-        len_above = np.maximum(s_hi - above_lo, 0.0)
+        lo_m, hi_m = faults.false_pair_min_offset_m, faults.false_pair_max_offset_m
+        below_hi = np.minimum(s_true - lo_m, s_hi)
+        above_lo = np.maximum(s_true + lo_m, s_lo)
+        # the bounded case: [s − hi, s − lo] ∪ [s + lo, s + hi] within the early pass
+        below_lo = np.maximum(s_true - hi_m, s_lo) if hi_m > 0 else s_lo
+        above_hi = np.minimum(s_true + hi_m, s_hi) if hi_m > 0 else s_hi
+        len_below = np.maximum(below_hi - below_lo, 0.0)
+        len_above = np.maximum(above_hi - above_lo, 0.0)
         total = len_below + len_above
         if (total <= 0).any():
+            band = f"{lo_m} m" + (f" (and at most {hi_m} m)" if hi_m > 0 else "")
             raise ScenarioError(
                 f"scenario key 'faults.false_pair_fraction' = {faults.false_pair_fraction!r}: the early "
-                f"pass ({s_hi - s_lo:.6g} m of ice) has no point {FALSE_MIN_SEPARATION_M} m from a true "
+                f"pass ({s_hi - s_lo:.6g} m of ice) has no point at least {band} from a true "
                 "partner to draw a false one from")
         x = u[wrong] * total
-        s_wrong = np.where(x < len_below, s_lo + x, above_lo + (x - len_below))
+        s_wrong = np.where(x < len_below, below_lo + x, above_lo + (x - len_below))
         t_out[wrong] = np.interp(s_wrong, s[early], t_s[early])
     false = np.zeros(p, dtype=bool)
     false[wrong] = True

@@ -42,7 +42,11 @@ is an error)::
                 dvl_dropout_start_s = [t0, t1, ...], dvl_dropout_mode = "missing" | "lock_loss",
                 dvl_sentinel_fraction, time_jitter_s, duplicate_fraction,
                 multibeam_spike_fraction, multibeam_spike_m, loop_closures,
-                loop_closure_spacing_s, false_pair_fraction
+                loop_closure_spacing_s, false_pair_fraction, false_pair_min_offset_m,
+                false_pair_max_offset_m, gps_fix_sigma_m, gps_gross_fix_m,
+                gps_gross_fix = "start" | "end", dvl_clock_offset_s, dvl_clock_drift_ppm,
+                abort_fraction, ins_jump_m, ins_jump_at_fraction,
+                multibeam_water_column_fraction, multibeam_second_side_fraction
                 (every default means "no fault"; see :class:`Faults` and :mod:`icesim.faults`)
     [mission]   epoch_utc (the UTC date-time of t = 0, ISO 8601; default :data:`DEFAULT_EPOCH_UTC`)
 """

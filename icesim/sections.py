@@ -1,7 +1,7 @@
 """The scenario's sections: frozen, validated dataclasses, one per TOML table (iceberg, motion,
 vehicle, nav, dvl, multibeam, faults, mission; dvl and multibeam live in
-:mod:`icesim.sensor_sections`, the checks that name the bad key and value in
-:mod:`icesim.section_checks`, both re-exported here).
+:mod:`icesim.sensor_sections`, faults in :mod:`icesim.fault_sections`, the checks that name the bad
+key and value in :mod:`icesim.section_checks`, all re-exported here).
 :mod:`icesim.scenario` composes them into a :class:`~icesim.scenario.Scenario` with presets and
 TOML round trips; its docstring lists every key. Units are in the key names; angles are degrees
 (``*_deg``), rates degrees per hour (``*_deg_h``), converted to radians and rad/s in the ``*_rad*``
@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 from estimator.errors import SurveyError
 from estimator.io.epoch import normalise_epoch_utc
+from icesim.fault_sections import Faults as Faults  # the faults section, re-exported
 from icesim.ins_grades import GRADES
 from icesim.section_checks import ScenarioError as ScenarioError  # the sections' checks, re-exported
 from icesim.section_checks import (
@@ -23,7 +24,6 @@ from icesim.section_checks import (
     check_fraction,
     check_positive,
     check_range,
-    check_unit_interval,
     fail,
 )
 from icesim.sensor_sections import Dvl as Dvl  # the sensor sections, re-exported
@@ -366,86 +366,6 @@ LEGACY_NAV_DEFAULTS = {"drift_fraction": 0.035, "schuler_ratio": 1.0, "random_er
                        "error_correlation_s": 600.0}
 """The legacy INS model's values of its keys when a scenario leaves them unset (today's)."""
 LEGACY_NAV_KEYS = tuple(LEGACY_NAV_DEFAULTS)
-
-
-@dataclass(frozen=True)
-class Faults:
-    """Injected sensor faults and an external loop-closure record (see :mod:`icesim.faults`).
-
-    Every default means "no fault": a scenario without a ``[faults]`` table simulates exactly as
-    before. Faults are not noise: ``simulate(..., noise_free=True)`` still applies them. Times are
-    seconds since the mission start, on the simulator's true clock.
-
-    - ``dvl_outlier_fraction`` of the DVL pings get a velocity outlier: on every v axis, with an
-      independent random sign, ``dvl_outlier_sigma`` × the DVL's per-ping velocity σ (noise model
-      "paper": displacement_noise_fraction × |u| of that ping; "physical": velocity_noise_m_s).
-    - ``dvl_dropout_count`` windows of ``dvl_dropout_duration_s`` in which the DVL loses ice lock,
-      starting at ``dvl_dropout_start_s`` (if given, its length sets the count) or else at times
-      drawn uniformly, without overlap, in the middle 80 % of the mission. ``dvl_dropout_mode``:
-      "missing" (no pings are logged in the window) or "lock_loss" (pings are logged with the RDI
-      no-data value −32768.0 in every component of range_v_m and vel_v_m_s).
-    - ``dvl_sentinel_fraction`` of the pings are isolated RDI "bad velocity" pings: every
-      component of vel_v_m_s is −32768.0 (the range is kept).
-    - ``time_jitter_s``: σ (s) of Gaussian jitter on the logged DVL times, clipped to ±0.4 × the
-      ping interval (so the order is kept) and to the nav record's span.
-    - ``duplicate_fraction`` of the pings are logged twice: an identical copy (same time) follows.
-    - ``multibeam_spike_fraction`` of the valid multibeam beams get a range error
-      N(0, ``multibeam_spike_m``²) (reflected to stay > 0).
-    - ``loop_closures``: also emit a place-recognition record of (t_late, t_early) pairs, one per
-      ``loop_closure_spacing_s`` of the late overlap pass, of which ``false_pair_fraction`` get a
-      wrong t_early at least 50 m (of ice distance) from the true partner.
-    """
-
-    dvl_outlier_fraction: float = 0.0
-    dvl_outlier_sigma: float = 10.0
-    dvl_dropout_count: int = 0
-    dvl_dropout_duration_s: float = 60.0
-    dvl_dropout_start_s: tuple[float, ...] = ()
-    dvl_dropout_mode: str = "missing"
-    dvl_sentinel_fraction: float = 0.0
-    time_jitter_s: float = 0.0
-    duplicate_fraction: float = 0.0
-    multibeam_spike_fraction: float = 0.0
-    multibeam_spike_m: float = 5.0
-    loop_closures: bool = False
-    loop_closure_spacing_s: float = 10.0
-    false_pair_fraction: float = 0.0
-
-    def __post_init__(self) -> None:
-        check_unit_interval("faults", self, "dvl_outlier_fraction", "dvl_sentinel_fraction",
-                             "duplicate_fraction", "multibeam_spike_fraction", "false_pair_fraction")
-        if self.dvl_sentinel_fraction >= 1:
-            fail("faults.dvl_sentinel_fraction", self.dvl_sentinel_fraction,
-                  "must be < 1 (a DVL record needs at least two valid pings)")
-        check_positive("faults", self, "dvl_outlier_sigma", "time_jitter_s", "multibeam_spike_m",
-                        allow_zero=True)
-        check_positive("faults", self, "dvl_dropout_duration_s", "loop_closure_spacing_s")
-        count = self.dvl_dropout_count
-        if not isinstance(count, int) or isinstance(count, bool) or count < 0:
-            fail("faults.dvl_dropout_count", count, "must be an integer >= 0")
-        starts = self.dvl_dropout_start_s
-        if not isinstance(starts, tuple):
-            fail("faults.dvl_dropout_start_s", starts, "must be a list of start times [s]")
-        for i, v in enumerate(starts):
-            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
-                fail(f"faults.dvl_dropout_start_s[{i}]", v, "must be a finite number >= 0")
-        if starts and count not in (0, len(starts)):
-            fail("faults.dvl_dropout_count", count,
-                  f"disagrees with the {len(starts)} given dvl_dropout_start_s (leave it 0)")
-        if self.dvl_dropout_mode not in ("missing", "lock_loss"):
-            fail("faults.dvl_dropout_mode", self.dvl_dropout_mode, "must be 'missing' or 'lock_loss'")
-        check_bool("faults", self, "loop_closures")
-
-    @property
-    def n_dropouts(self) -> int:
-        """The number of DVL dropout windows (the given starts' count, else dvl_dropout_count)."""
-        return len(self.dvl_dropout_start_s) or self.dvl_dropout_count
-
-    @property
-    def any_dvl(self) -> bool:
-        """Whether any DVL fault is switched on."""
-        return bool(self.dvl_outlier_fraction > 0 or self.n_dropouts > 0 or self.dvl_sentinel_fraction > 0
-                    or self.time_jitter_s > 0 or self.duplicate_fraction > 0)
 
 
 DEFAULT_EPOCH_UTC = "2000-01-01T00:00:00Z"

@@ -18,9 +18,12 @@ every multibeam beam's time (``MultibeamRecord.beam_t_s``) is its ping's (``mult
 geodetic position of ``I``) is not stated.
 
 Faults (:mod:`icesim.faults`) are applied after the sensors, also when ``noise_free=True`` (they
-are faults, not noise). The truth's per-DVL-ping arrays follow the DVL record as logged: one row
-per logged ping (a duplicate gets a copy of its truth row, a dropped ping loses its row), mapped
-through ``truth.dvl_source_index``.
+are faults, not noise); the navigation's (:mod:`icesim.nav_faults`: GPS fix errors, an INS jump)
+to the finished nav record, the multibeam's water-column and second-side returns
+(:mod:`icesim.multibeam_faults`) after its spikes, and an abort (``faults.abort_fraction``) to the
+mission before any sensor is simulated. The truth's per-DVL-ping arrays follow the DVL record as
+logged: one row per logged ping (a duplicate gets a copy of its truth row, a dropped ping loses its
+row), mapped through ``truth.dvl_source_index``.
 """
 
 from __future__ import annotations
@@ -47,7 +50,9 @@ from icesim.mission import MissionPath
 from icesim.mission_plan import plan_mission
 from icesim.motion import IcebergMotion
 from icesim.multibeam_errors import apply_multibeam_errors, beam_times_s
+from icesim.multibeam_faults import apply_second_side, apply_water_column
 from icesim.nav import make_nav_record, nav_error, path_length_m
+from icesim.nav_faults import aborted_mission, apply_nav_faults, draw_nav_faults
 from icesim.scenario import Scenario, load
 from icesim.sensors import simulate_dvl, simulate_multibeam
 from icesim.shapes import KeelRings, draw_shape, outline_xy
@@ -108,8 +113,10 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
     timings: dict[str, float] = {}
     world = build_world(sc, seed, timings)
     rngs = streams(seed)
-    mission, motion = world.mission, world.motion
+    mission = aborted_mission(world.mission, sc.faults, sc.nav.rate_hz)  # the mission as flown
+    motion = world.motion
     noise = not noise_free
+    frngs = fault_rngs(stream_seeds(seed)["faults"])
 
     t0 = time.perf_counter()
     n = round(mission.duration_s * sc.nav.rate_hz)
@@ -122,6 +129,8 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
                                          speed_m_s=sc.vehicle.speed_m_s,
                                          latitude_deg=sc.motion.latitude_deg)
     nav = make_nav_record(t_nav, pos, vel, rpy_rec, nav_err, stated.drift_fraction, stated)
+    nav_faults = draw_nav_faults(sc.faults, t_nav, frngs)
+    nav = apply_nav_faults(nav, nav_faults, sc.faults)
     timings["nav"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -142,7 +151,6 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
 
     t0 = time.perf_counter()
     faults = sc.faults
-    frngs = fault_rngs(stream_seeds(seed)["faults"])
     t_ping = dvl.record.t_s
     n_ping = t_ping.size
     dvl_record = dvl.record
@@ -165,8 +173,14 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
         spiked, mb_flags = apply_multibeam_spikes(mb.record.range_m, faults, frngs["multibeam_spike"])
         # each beam's time by multibeam.beam_timing (the ping's, or its reception), stated
         beam_t = beam_times_s(sc.multibeam, mb.record.t_s, mb.record.range_m)
-        mb_record = replace(mb.record, beam_t_s=beam_t,
-                            range_m=spiked if faults.multibeam_spike_fraction > 0 else mb.record.range_m)
+        ranges = spiked if faults.multibeam_spike_fraction > 0 else mb.record.range_m
+        ranges, side_flags = apply_second_side(ranges, mb.point_b_m, mission.pos_b_m(mb.record.t_s),
+                                               world.mesh, faults, sc.multibeam.max_range_m,
+                                               frngs["multibeam_second_side"])
+        ranges, column_flags = apply_water_column(ranges, faults, sc.multibeam.max_range_m,
+                                                  frngs["multibeam_water_column"])
+        mb_flags = mb_flags | side_flags | column_flags
+        mb_record = replace(mb.record, beam_t_s=beam_t, range_m=ranges)
     lc = loop_closure_pairs(t_ping, dvl.point_b_m, dvl.clean_vel_v_m_s, faults, frngs["loop_closure"],
                             (float(dvl_record.t_s[0]), float(dvl_record.t_s[-1])))
     lc_record = (LoopClosureRecord(lc.t_late_s, lc.t_early_s, source="icesim")
@@ -203,8 +217,12 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
         loop_closure_true_t_early_s=lc.true_t_early_s,
         loop_closure_false=lc.false,
         loop_closure_distance_m=lc.distance_m,
+        gps_fix_error_ned_m=nav_faults.gps_error_ned_m,
+        ins_jump_t_s=nav_faults.jump_t_s,
+        ins_jump_ned_m=nav_faults.jump_ned_m,
         attrs={"seed": seed, "scenario_name": sc.name, "scenario_toml": sc.to_toml(),
                "loop_length_m": mission.loop_length_m, "duration_s": mission.duration_s,
+               "planned_duration_s": world.mission.duration_s,
                "distance_m": distance, "noise_free": int(noise_free), "epoch_utc": sc.mission.epoch_utc},
     )
     return survey, truth, timings

@@ -68,7 +68,8 @@ _TRUTH_VARS: dict[str, Variable] = {
     "dvl_dropout_windows_s": Variable(("dropout", "bound"), TIME,
                                       "DVL dropout windows [start, end), true clock"),
     "multibeam_fault_flags": Variable(("mb_ping", "beam"), "1",
-                                      "injected multibeam faults per beam: 1 range spike"),
+                                      "injected multibeam faults per beam: 1 range spike, 2 water "
+                                      "column return, 4 second-side return"),
     "loop_closure_t_late_s": Variable(("lc_pair",), TIME, "loop-closure record: late time (as in the survey)",
                                       "time"),
     "loop_closure_t_early_s": Variable(("lc_pair",), TIME,
@@ -78,6 +79,10 @@ _TRUTH_VARS: dict[str, Variable] = {
     "loop_closure_false": Variable(("lc_pair",), "1", "1 where the pair's early time is a false partner"),
     "loop_closure_distance_m": Variable(("lc_pair",), "m",
                                         "true distance of the late ice point to the early pass"),
+    "gps_fix_error_ned_m": Variable(("gps_fix", "axis_ned"), "m",
+                                    "injected error of the deployment and recovery GPS fixes"),
+    "ins_jump_t_s": Variable(("ins_jump",), TIME, "time of each injected INS position jump", "time"),
+    "ins_jump_ned_m": Variable(("ins_jump", "axis_ned"), "m", "injected INS position jump"),
 }
 
 _TRUTH_AXES: dict[str, tuple[tuple[str, ...], str]] = {
@@ -102,8 +107,11 @@ class Truth:
     also for sentinel pings. Fault truth (see :mod:`icesim.faults`): ``dvl_fault_flags`` (uint8
     FAULT_* bits per logged ping), ``dvl_dropout_windows_s`` (k, 2), ``multibeam_fault_flags``
     (uint8 (P, B)), and the loop-closure record's pairs with ``loop_closure_false`` (bool) marking
-    the false ones. These have defaults (no faults), so older truth files still read.
-    ``attrs``: seed, scenario_name, scenario_toml, loop_length_m, duration_s, distance_m.
+    the false ones; the navigation faults (:mod:`icesim.nav_faults`): ``gps_fix_error_ned_m``
+    (2, 3) (deployment, recovery fix), ``ins_jump_t_s`` (k,) and ``ins_jump_ned_m`` (k, 3). These
+    have defaults (no faults), so older truth files still read.
+    ``attrs``: seed, scenario_name, scenario_toml, loop_length_m, duration_s (as flown),
+    planned_duration_s (before an abort), distance_m.
     """
 
     outline_b_m: np.ndarray
@@ -132,6 +140,9 @@ class Truth:
     loop_closure_true_t_early_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     loop_closure_false: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     loop_closure_distance_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    gps_fix_error_ned_m: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
+    ins_jump_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    ins_jump_ned_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     attrs: dict[str, Any] = field(default_factory=dict)
 
     def mesh(self):
