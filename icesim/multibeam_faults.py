@@ -31,6 +31,7 @@ from icesim.faults import FAULT_SECOND_SIDE, FAULT_WATER_COLUMN, pick
 MIN_WATER_COLUMN_RANGE_M = 1.0
 SAME_HIT_M = 1e-3
 """Ray hits closer than this to the first one are the same crossing (a shared mesh edge)."""
+RAY_CHUNK = 256
 
 
 def apply_water_column(range_m: np.ndarray, faults: Faults, max_range_m: float, rng: np.random.Generator
@@ -61,13 +62,17 @@ def second_side_distance_m(mesh: trimesh.Trimesh, origin_b_m: np.ndarray, point_
         return out
     d1 = np.linalg.norm(point_b_m - origin_b_m, axis=1)
     direction = (point_b_m - origin_b_m) / np.maximum(d1, 1e-12)[:, None]
-    locations, ray, _ = trimesh.ray.ray_triangle.RayMeshIntersector(mesh).intersects_location(
-        origin_b_m, direction, multiple_hits=True)
-    if ray.size == 0:
-        return out
-    dist = np.linalg.norm(locations - origin_b_m[ray], axis=1)
-    beyond = dist > d1[ray] + SAME_HIT_M
-    np.minimum.at(out, ray[beyond], dist[beyond])
+    intersector = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    for lo in range(0, origin_b_m.shape[0], RAY_CHUNK):  # chunks bound the candidate lists' memory
+        sl = slice(lo, lo + RAY_CHUNK)
+        locations, ray, _ = intersector.intersects_location(origin_b_m[sl], direction[sl],
+                                                            multiple_hits=True)
+        if ray.size == 0:
+            continue
+        ray = ray + lo
+        dist = np.linalg.norm(locations - origin_b_m[ray], axis=1)
+        beyond = dist > d1[ray] + SAME_HIT_M
+        np.minimum.at(out, ray[beyond], dist[beyond])
     return out
 
 
