@@ -16,7 +16,8 @@ at 10 σ, one 60 s dropout, sentinels + duplicated + jittered timestamps, and su
 10 % false pairs; the same without robustness for comparison. Faults as real missions have them
 (``paper``): false pairs 3–20 m from the true partner, 5 % DVL outliers at 3 σ and 5 σ, GPS fixes
 of σ 5 m and one gross fix, a DVL clock offset and drift, an INS jump, an abort before the loop
-closes, multibeam water-column and second-side returns.
+closes, multibeam water-column and second-side returns (with ICP pairs, through which the multibeam
+enters the fit).
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ INS_JUMP = {"faults.ins_jump_m": 10.0, "faults.ins_jump_at_fraction": 0.5}
 ABORT = {"faults.abort_fraction": 0.85}   # before the loop closes: no overlap
 WATER_COLUMN = {"faults.multibeam_water_column_fraction": 0.02}
 SECOND_SIDE = {"faults.multibeam_second_side_fraction": 0.02}
+ICP = {"pairs.source": "icp"}
 OUTLIERS_3 = {"faults.dvl_outlier_fraction": 0.05, "faults.dvl_outlier_sigma": 3.0}
 OUTLIERS_5 = {"faults.dvl_outlier_fraction": 0.05, "faults.dvl_outlier_sigma": 5.0}
 
@@ -110,8 +112,10 @@ CASES: dict[str, dict[str, Any]] = {
     "paper_clock_drift": {"method": "paper", "scenario_overrides": CLOCK_DRIFT},
     "paper_ins_jump": {"method": "paper", "scenario_overrides": INS_JUMP},
     "paper_abort": {"method": "paper", "scenario_overrides": ABORT},
-    "paper_mb_water_column": {"method": "paper", "scenario_overrides": WATER_COLUMN},
-    "paper_mb_second_side": {"method": "paper", "scenario_overrides": SECOND_SIDE},
+    # the multibeam reaches the fit through ICP pairs (a DVL-track fit simulates no multibeam)
+    "icp_clean": {"method": "paper", "method_overrides": ICP},
+    "icp_mb_water_column": {"method": "paper", "method_overrides": ICP, "scenario_overrides": WATER_COLUMN},
+    "icp_mb_second_side": {"method": "paper", "method_overrides": ICP, "scenario_overrides": SECOND_SIDE},
 }
 NEES_CASE = "full"
 
@@ -142,8 +146,9 @@ RATIOS = [
     ("one gross GPS fix (50 m) / clean (flag or refuse; else <= 2)", "paper_gps_gross", "paper", None),
     ("INS jump of 10 m / clean (flag or refuse; else <= 2)", "paper_ins_jump", "paper", None),
     ("aborted at 85 %, no overlap / clean (flag or refuse)", "paper_abort", "paper", None),
-    ("2 % multibeam water-column returns / clean", "paper_mb_water_column", "paper", None),
-    ("2 % multibeam beams tried for a second side / clean", "paper_mb_second_side", "paper", None),
+    ("2 % multibeam water-column returns, ICP pairs / clean", "icp_mb_water_column", "icp_clean", None),
+    ("2 % multibeam beams tried for a second side, ICP pairs / clean", "icp_mb_second_side", "icp_clean",
+     None),
 ]
 
 
