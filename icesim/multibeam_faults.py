@@ -12,9 +12,9 @@ the range spikes of :func:`icesim.faults.apply_multibeam_spikes`; frames as in
   uniform keys and P × B uniforms, from the faults stream's child "multibeam_water_column".
 - Second side (``multibeam_second_side_fraction`` of the valid beams are tried): the beam's ray
   from the sonar (at the vehicle, ``sonar_b_m``) through its true return point
-  (``Truth.multibeam_point_b_m``) is followed through the keel mesh (:mod:`trimesh`'s ray
-  intersector, all hits) to its next crossing of the ice's surface beyond the first: the far side
-  of a narrow ice tongue (or the keel's underside). If that crossing lies within
+  (``Truth.multibeam_point_b_m``) is followed through the keel mesh (cut by the ping's fan plane,
+  as :mod:`icesim.sensors` casts the beams) to its next crossing of the ice's surface beyond the
+  first: the far side of a narrow ice tongue (or the keel's underside). If that crossing lies within
   ``multibeam.max_range_m`` the logged range becomes the measured one plus the extra path
   (d₂ − d₁); a tried beam without one keeps its range and is not flagged. Draws: P × B uniform
   keys from the child "multibeam_second_side".
@@ -31,7 +31,6 @@ from icesim.faults import FAULT_SECOND_SIDE, FAULT_WATER_COLUMN, pick
 MIN_WATER_COLUMN_RANGE_M = 1.0
 SAME_HIT_M = 1e-3
 """Ray hits closer than this to the first one are the same crossing (a shared mesh edge)."""
-RAY_CHUNK = 256
 
 
 def apply_water_column(range_m: np.ndarray, faults: Faults, max_range_m: float, rng: np.random.Generator
@@ -52,27 +51,60 @@ def apply_water_column(range_m: np.ndarray, faults: Faults, max_range_m: float, 
     return out.reshape(range_m.shape), flags
 
 
-def second_side_distance_m(mesh: trimesh.Trimesh, origin_b_m: np.ndarray, point_b_m: np.ndarray
-                           ) -> np.ndarray:
+def _plane_segments(verts: np.ndarray, faces: np.ndarray, origin: np.ndarray, normal_xy: np.ndarray,
+                    look_xy: np.ndarray) -> np.ndarray:
+    """The mesh cut by the vertical plane through ``origin`` with horizontal normal ``normal_xy``:
+    segments (S, 2, 2) in the plane's coordinates (along ``look_xy`` from the origin, depth below)."""
+    sd = verts[:, :2] @ normal_xy - float(origin[:2] @ normal_xy)
+    side = sd >= 0
+    fs = side[faces]
+    f = faces[(fs[:, 0] != fs[:, 1]) | (fs[:, 1] != fs[:, 2])]
+    d = sd[f]
+    s = side[f]
+    pts, masks = [], []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        with np.errstate(divide="ignore", invalid="ignore"):  # 0/0 only on edges not crossed
+            tt = d[:, i] / (d[:, i] - d[:, j])
+            pts.append(verts[f[:, i]] + tt[:, None] * (verts[f[:, j]] - verts[f[:, i]]))
+        masks.append(s[:, i] != s[:, j])
+    seg3 = np.stack(pts, axis=1)[np.stack(masks, axis=1)].reshape(-1, 2, 3)
+    return np.stack([(seg3[..., :2] - origin[:2]) @ look_xy, seg3[..., 2] - origin[2]], axis=-1)
+
+
+def second_side_distance_m(mesh: trimesh.Trimesh, origin_b_m: np.ndarray, point_b_m: np.ndarray,
+                           plane: np.ndarray | None = None) -> np.ndarray:
     """For rays from ``origin_b_m`` (k, 3) through ``point_b_m`` (k, 3) (their first crossing of
-    ``mesh``), the distance from the origin to the next crossing beyond the point (m); inf where the
-    ray meets the mesh no more."""
-    out = np.full(origin_b_m.shape[0], np.inf)
-    if origin_b_m.shape[0] == 0:
+    ``mesh``; not vertical), the distance from the origin to the next crossing beyond the point (m);
+    inf where the ray meets the mesh no more. Each ray lies in the vertical plane through its
+    origin and its point, cut from the mesh once per ``plane`` label (k,) (rays of one multibeam
+    ping share their origin and plane; default: one plane per ray); the ray is then crossed with
+    the cut's segments in 2-D."""
+    k = origin_b_m.shape[0]
+    out = np.full(k, np.inf)
+    if k == 0:
         return out
+    verts = np.asarray(mesh.vertices, dtype=float)
+    faces = np.asarray(mesh.faces)
+    plane = np.arange(k) if plane is None else np.asarray(plane)
     d1 = np.linalg.norm(point_b_m - origin_b_m, axis=1)
-    direction = (point_b_m - origin_b_m) / np.maximum(d1, 1e-12)[:, None]
-    intersector = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
-    for lo in range(0, origin_b_m.shape[0], RAY_CHUNK):  # chunks bound the candidate lists' memory
-        sl = slice(lo, lo + RAY_CHUNK)
-        locations, ray, _ = intersector.intersects_location(origin_b_m[sl], direction[sl],
-                                                            multiple_hits=True)
-        if ray.size == 0:
+    for label in np.unique(plane):
+        rays = np.flatnonzero(plane == label)
+        o = origin_b_m[rays[0]]
+        dxy = point_b_m[rays[0], :2] - o[:2]
+        look = dxy / max(float(np.linalg.norm(dxy)), 1e-12)
+        seg = _plane_segments(verts, faces, o, np.array([-look[1], look[0]]), look)
+        if seg.shape[0] == 0:
             continue
-        ray = ray + lo
-        dist = np.linalg.norm(locations - origin_b_m[ray], axis=1)
-        beyond = dist > d1[ray] + SAME_HIT_M
-        np.minimum.at(out, ray[beyond], dist[beyond])
+        rel = point_b_m[rays] - o
+        direction = np.column_stack([rel[:, :2] @ look, rel[:, 2]]) / np.maximum(d1[rays], 1e-12)[:, None]
+        a, e = seg[:, 0], seg[:, 1] - seg[:, 0]
+        dx, dy = direction[:, :1], direction[:, 1:]
+        den = dx * e[:, 1] - dy * e[:, 0]          # (m, S): t·dir = a + s·e
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (a[:, 0] * e[:, 1] - a[:, 1] * e[:, 0]) / den
+            s = (a[:, 0] * dy - a[:, 1] * dx) / den
+        hit = (den != 0) & (s >= 0) & (s <= 1) & (t > d1[rays, None] + SAME_HIT_M)
+        out[rays] = np.where(hit, t, np.inf).min(axis=1)
     return out
 
 
@@ -91,7 +123,7 @@ def apply_second_side(range_m: np.ndarray, point_b_m: np.ndarray, sonar_b_m: np.
     idx = pick(rng, flat.size, faults.multibeam_second_side_fraction, eligible=valid)
     ping = idx // range_m.shape[1]
     d1 = np.linalg.norm(points[idx] - sonar_b_m[ping], axis=1)
-    d2 = second_side_distance_m(mesh, sonar_b_m[ping], points[idx])
+    d2 = second_side_distance_m(mesh, sonar_b_m[ping], points[idx], plane=ping)
     hit = d2 <= max_range_m
     out = flat.copy()
     out[idx[hit]] = flat[idx[hit]] + (d2[hit] - d1[hit])

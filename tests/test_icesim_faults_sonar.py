@@ -40,6 +40,26 @@ def test_second_side_is_the_far_wall_of_a_slab():
     assert d2[0] == pytest.approx(60.0, abs=1e-9)
     assert d2[1] == pytest.approx(60.0 * np.sqrt(3.0), abs=1e-9)  # (40, 40, 40) per 40 m of x
     assert second_side_distance_m(slab, origin[:0], first[:0]).size == 0
+    # rays sharing a plane (one multibeam ping) give what they give alone
+    np.testing.assert_array_equal(second_side_distance_m(slab, origin, first, plane=np.array([0, 1, 0])), d2)
+
+
+def test_second_side_agrees_with_a_3d_ray_cast_on_a_keel():
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=60.0)
+    rng = np.random.default_rng(4)
+    origin = np.column_stack([np.full(20, -150.0), rng.uniform(-40, 40, 20), rng.uniform(-40, 40, 20)])
+    direction = np.column_stack([np.ones(20), rng.uniform(-0.2, 0.2, (20, 2))])
+    direction /= np.linalg.norm(direction, axis=1)[:, None]
+    cast = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    first, ray, _ = cast.intersects_location(origin, direction, multiple_hits=False)
+    assert ray.size >= 15
+    locations, index, _ = cast.intersects_location(origin[ray], direction[ray], multiple_hits=True)
+    dist = np.linalg.norm(locations - origin[ray][index], axis=1)
+    d1 = np.linalg.norm(first - origin[ray], axis=1)
+    want = np.full(ray.size, np.inf)
+    beyond = dist > d1[index] + 1e-3
+    np.minimum.at(want, index[beyond], dist[beyond])
+    np.testing.assert_allclose(second_side_distance_m(mesh, origin[ray], first), want, rtol=0, atol=1e-6)
 
 
 def test_water_column_returns_are_counted_exactly_and_lie_before_the_ice():
