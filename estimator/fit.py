@@ -414,6 +414,8 @@ def _build_estimate(config, obs: Observations, pos_basis, psi_basis, heading_c, 
     if cov is not None:
         est.diagnostics["variance_factor"] = cov.variance_factor
         est.diagnostics["variance_factor_a_posteriori"] = cov.variance_factor_a_posteriori
+        if cov.nees_quantiles is not None:     # the NEES spread of the sampled covariance's own draws
+            est.diagnostics["nees_sampled"] = cov.nees_quantiles
     if not np.isfinite(est.total_cost):
         raise EstimatorError("the fit produced a non-finite cost")
     return est

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_solve
 
+from estimator import noise_draws
 from estimator.errors import EstimatorError
 
 
@@ -47,6 +48,10 @@ class Covariance:
     heading_control_rad2: np.ndarray   # (N_ψ, N_ψ)
     variance_factor: float             # σ₀² applied
     variance_factor_a_posteriori: float  # r̂ᵀr̂ / (rows − unknowns), reported either way
+    # sampled covariance only: quantiles of the map's mean NEES over the draws themselves (each
+    # draw's shape error against these blocks; their mean is 2 by construction). The spread a
+    # consistent fit's NEES has, the errors of one map being correlated: {"p05": …, …, "p95": …}
+    nees_quantiles: dict[str, float] | None = None
 
 
 def band_inverse_diagonals(chol_band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -323,52 +328,25 @@ class NoiseModel:
     ins_schuler_velocity_m_s: float = 0.0
     ins_gm_velocity_m_s: float = 0.0
     ins_gm_tau_s: float = 600.0
+    ins_gm_order: int = 1     # 1: first-order (rough, ω⁻²); 2: second-order (smooth, ω⁻⁴) Gauss–Markov
+    # the aiding velocity's scale factor (σ, fraction; one draw per survey): an INS velocity error
+    # s × the vehicle's velocity ``vehicle_vel_ned_m_s`` (n, 2) at the soundings, position error s × path
+    ins_scale_sigma: float = 0.0
+    vehicle_vel_ned_m_s: np.ndarray | None = None
     gps_t_s: tuple[float, ...] = ()    # the fix times (s); none: the first and last sounding
 
 
-def _ar1(rng: np.random.Generator, t_s: np.ndarray, sigma: float, tau_s: float, k: int) -> np.ndarray:
-    """(n, 2, k) stationary AR(1) draws of σ ``sigma`` and correlation time ``tau_s`` at times t_s."""
-    n = t_s.size
-    out = np.empty((n, 2, k))
-    out[0] = rng.standard_normal((2, k))
-    a = np.exp(-np.diff(t_s) / max(tau_s, 1e-9))
-    drive = rng.standard_normal((n - 1, 2, k))
-    for i in range(1, n):                       # n sequential steps of a (2, k) update
-        out[i] = a[i - 1] * out[i - 1] + np.sqrt(1 - a[i - 1] ** 2) * drive[i - 1]
-    return sigma * out
 
 
-SCHULER_PERIOD_S = 2 * np.pi * np.sqrt(6.371e6 / 9.81)   # 84.4 min, every inertial navigator's
-
-
-def _smoothed_ins_error(rng: np.random.Generator, t_s: np.ndarray, noise: NoiseModel, k: int
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """(position (n, 2, k) m, velocity (n, 2, k) m/s) draws of the stated INS error at the times
-    ``t_s``: velocity error = Schuler oscillation + Gauss–Markov part, position = its integral, both
-    back-smoothed linearly between the GPS fixes (the position error is zero at each fix, as in a
-    GPS-fixed, back-smoothed navigation)."""
-    fixes = np.asarray(noise.gps_t_s, dtype=np.float64)
-    if fixes.size < 2:
-        fixes = t_s[[0, -1]]
-    grid = np.union1d(t_s, fixes)
-    omega = 2 * np.pi / SCHULER_PERIOD_S
-    phase = rng.uniform(0.0, 2 * np.pi, (1, 2, k))
-    vel = noise.ins_schuler_velocity_m_s * np.sin(omega * grid[:, None, None] + phase)
-    if noise.ins_gm_velocity_m_s > 0:
-        vel = vel + _ar1(rng, grid, noise.ins_gm_velocity_m_s, noise.ins_gm_tau_s, k)
-    pos = np.zeros_like(vel)
-    pos[1:] = np.cumsum(0.5 * (vel[1:] + vel[:-1]) * np.diff(grid)[:, None, None], axis=0)
-    at_fix = np.searchsorted(grid, fixes)
-    # the linear back-smoothing between consecutive fixes (constant before the first, after the last)
-    line = np.stack([np.stack([np.interp(grid, fixes, pos[at_fix, a, j]) for j in range(k)], axis=1)
-                     for a in range(2)], axis=1)
-    slope = np.gradient(line, grid, axis=0)
-    idx = np.searchsorted(grid, t_s)
-    return pos[idx] - line[idx], vel[idx] - slope[idx]
+NOISE_SOURCES = ("dvl", "range", "ins_a1", "ins_a2", "loop", "ins_stated")
+"""The sources :func:`sampled_covariance` draws, in its draw order: the DVL velocity noise, the DVL
+range noise, the AR(1) INS rows of A1 and of A2 (at the fit's σ's), the loop pairs (A4, white),
+and the INS velocity error the survey states (A1 and A2 consistently)."""
 
 
 def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: int = 200,
-                       seed: int = 0, weighting: str = "sigma") -> Covariance:
+                       seed: int = 0, weighting: str = "sigma",
+                       sources: tuple[str, ...] = NOISE_SOURCES) -> Covariance:
     """Covariance of the fit from the sensors' noise model, by linearised sampling.
 
     ``samples`` data perturbations δy are drawn from ``noise`` (a seeded Generator: the same fit
@@ -385,7 +363,16 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
     survey states (nav attributes), drawn by :func:`_smoothed_ins_error` and entering A1 and A2
     consistently, as the navigation's own error does: the position spline absorbs most of it, and
     what it cannot follow reaches the map through the heading, leaving little residual.
+
+    ``sources`` (a subset of :data:`NOISE_SOURCES`) propagates only those; every source is drawn
+    all the same (the same seed gives the same draws), so the covariances of disjoint subsets add
+    up to that of their union up to the sampling cross terms.
     """
+    unknown = sorted(set(sources) - set(NOISE_SOURCES))
+    if unknown:
+        raise EstimatorError(f"sampled_covariance: unknown noise source(s) {unknown}; "
+                             f"known: {list(NOISE_SOURCES)}")
+    on = {name: float(name in sources) for name in NOISE_SOURCES}
     obs, problem = search.obs, search.problem
     sol, _ = search.evaluate(c_free, refine=True)
     jac, dtheta = search.jacobian_and_dtheta(c_free)
@@ -407,19 +394,20 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
         block = np.floor((t - t[0]) / max(noise.dvl_block_s, 1e-9)).astype(np.int64)
         draws = rng.standard_normal((int(block[-1]) + 1, 2, k))
         du = noise.dvl_fraction * speed[:, None, None] * draws[block]
+    du = on["dvl"] * du
     # range noise along the beam (horizontal NED), per ping: (m, 2, k)
     beam = obs.range_ned_ping / np.maximum(np.linalg.norm(obs.range_ned_ping, axis=1), 1e-9)[:, None]
-    dr = noise.range_m * beam[:, :, None] * rng.standard_normal((t.size, 1, k))
+    dr = on["range"] * noise.range_m * beam[:, :, None] * rng.standard_normal((t.size, 1, k))
     if "A1" in rows:
         sw = np.sqrt(problem.w1)[:, None, None]
         wg[rows["A1"]] = (sw * dr[obs.sel]).reshape(2 * n, k)
-        wg[rows["A1"]] += (sw * _ar1(rng, obs.t_s, noise.ins_position_m, noise.ins_position_tau_s,
-                                       k)).reshape(2 * n, k)
+        wg[rows["A1"]] += (on["ins_a1"] * sw * noise_draws.ar1_draws(
+            rng, obs.t_s, noise.ins_position_m, noise.ins_position_tau_s, k)).reshape(2 * n, k)
     if "A2" in rows:
         sw = np.sqrt(problem.w2)[:, None, None]
         wg[rows["A2"]] = (sw * du[obs.sel]).reshape(2 * n, k)
-        wg[rows["A2"]] += (sw * _ar1(rng, obs.t_s, noise.ins_velocity_m_s, noise.ins_velocity_tau_s,
-                                       k)).reshape(2 * n, k)
+        wg[rows["A2"]] += (on["ins_a2"] * sw * noise_draws.ar1_draws(
+            rng, obs.t_s, noise.ins_velocity_m_s, noise.ins_velocity_tau_s, k)).reshape(2 * n, k)
     if "A3" in rows:
         # Eq. 10: the integrand holds R_bI (−R_Iv u): its error is R(−ψ)(−δu), integrated per interval
         cs, sn = np.cos(psi_ping)[:, None], np.sin(psi_ping)[:, None]
@@ -432,9 +420,10 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
         d3 = d3 + dr_b[1:] - dr_b[:-1]
         wg[rows["A3"]] = (np.sqrt(problem.w3)[:, None, None] * d3).reshape(2 * (n - 1), k)
     if "A4" in rows:
-        wg[rows["A4"]] = rng.standard_normal((rows["A4"].stop - rows["A4"].start, k))
-    if noise.ins_schuler_velocity_m_s > 0 or noise.ins_gm_velocity_m_s > 0:
-        e_pos, e_vel = _smoothed_ins_error(rng, obs.t_s, noise, k)
+        wg[rows["A4"]] = on["loop"] * rng.standard_normal((rows["A4"].stop - rows["A4"].start, k))
+    if noise.ins_schuler_velocity_m_s > 0 or noise.ins_gm_velocity_m_s > 0 or noise.ins_scale_sigma > 0:
+        e_pos, e_vel = noise_draws.smoothed_ins_error(rng, obs.t_s, noise, k)
+        e_pos, e_vel = on["ins_stated"] * e_pos, on["ins_stated"] * e_vel
         if "A1" in rows:
             wg[rows["A1"]] += (np.sqrt(problem.w1)[:, None, None] * e_pos).reshape(2 * n, k)
         if "A2" in rows:
@@ -457,4 +446,5 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
     dof = rows_total - (nb + 2 * sol.control_points_m.shape[0] + jac.shape[1])
     a_post = float(sol.residual @ sol.residual / dof) if dof > 0 else float("nan")
     return Covariance(sounding_b_m2=blocks, sounding_shape_b_m2=shape_blocks_, position_control_m2=cov_p,
-                      heading_control_rad2=cov_c, variance_factor=1.0, variance_factor_a_posteriori=a_post)
+                      heading_control_rad2=cov_c, variance_factor=1.0, variance_factor_a_posteriori=a_post,
+                      nees_quantiles=noise_draws.draw_nees_quantiles(shape, shape_blocks_))

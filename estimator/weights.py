@@ -186,7 +186,12 @@ def stated_noise_model(survey: Survey, obs: Observations, sol, weights: RowWeigh
                        ) -> uncertainty.NoiseModel:
     """The noise the sampled covariance propagates: the DVL's as the survey states it; the INS rows'
     as the fit's σ's (σ_2 less the DVL part it holds) with their residuals' correlation times; and
-    the INS velocity error the survey states (nav attributes; none stated: not propagated)."""
+    the INS velocity error the survey states (nav attributes; none stated: not propagated): its
+    Schuler amplitude, its Gauss–Markov part of the stated order (``velocity_error_order``; the
+    stated time of a second-order process is its integral time scale, twice the pole's), and the
+    aiding velocity's scale factor ``velocity_scale_sigma`` times the vehicle's recorded velocity.
+    The stated heading σ is not propagated: a heading error rotates the INS velocity and the DVL's
+    alike, a near-rigid rotation of the map (reports/faults/consistency.md)."""
     dvl, nav = survey.dvl, survey.nav
     interval = float(np.median(np.diff(obs.t_s)))
     tau = residual_correlation_s(sol, obs)
@@ -196,6 +201,10 @@ def stated_noise_model(survey: Survey, obs: Observations, sol, weights: RowWeigh
     frac = dvl.displacement_noise_fraction or 0.0
     s1 = float(np.sqrt(1.0 / np.mean(weights.w1)))
     s2 = float(np.sqrt(1.0 / np.mean(weights.w2)))
+    order = nav.velocity_error_order or 1
+    vehicle_vel = None
+    if nav.velocity_scale_sigma:           # the aiding scale factor's error is s × this velocity
+        vehicle_vel = np.stack([np.interp(obs.t_s, nav.t_s, nav.vel_ned_m_s[:, a]) for a in range(2)], axis=1)
     dvl_part = frac * obs.mean_speed_m_s if dvl.noise_model == "paper" else float(
         np.hypot(dvl.velocity_noise_m_s or 0.0, (dvl.scale_factor_sigma or 0.0) * obs.mean_speed_m_s))
     return uncertainty.NoiseModel(
@@ -207,7 +216,9 @@ def stated_noise_model(survey: Survey, obs: Observations, sol, weights: RowWeigh
         ins_velocity_tau_s=tau.get("A2", interval), range_m=dvl.range_noise_m or 0.0,
         ins_schuler_velocity_m_s=nav.schuler_velocity_m_s or 0.0,
         ins_gm_velocity_m_s=nav.velocity_error_m_s or 0.0,
-        ins_gm_tau_s=nav.velocity_error_tau_s or 600.0,
+        # a second-order process's stated time is its integral time scale, twice its pole's
+        ins_gm_tau_s=(nav.velocity_error_tau_s or 600.0) / order, ins_gm_order=order,
+        ins_scale_sigma=nav.velocity_scale_sigma or 0.0, vehicle_vel_ned_m_s=vehicle_vel,
         gps_t_s=tuple(float(t) for t in nav.gps_t_s))
 
 

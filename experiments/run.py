@@ -166,6 +166,8 @@ def _fit_columns(estimate) -> dict[str, Any]:
     row["n_bridged_gaps"] = len(screening.get("bridged_gaps_s", ()))
     for name, count in (diagnostics.get("rejected") or {}).items():
         row[f"n_{name}"] = count
+    for name, value in (diagnostics.get("nees_sampled") or {}).items():   # the draws' own NEES spread
+        row[f"nees_sampled_{name}"] = value
     return row
 
 

@@ -47,10 +47,11 @@ amplitude ``schuler_ratio × drift_fraction × speed`` and the Gauss–Markov σ
 drift_fraction × speed`` (the expected sizes, speed = ``vehicle.speed_m_s``: the unit bias speed of
 the legacy model is drift_fraction × distance / ~duration ≈ drift_fraction × speed) and its
 correlation time. Grade: the grade's name, heading σ and gyro bias, no Schuler oscillation (the
-aided loop damps it), the aided velocity error's nominal σ per axis
-√(σ_c² + (σ_s v)²/2 + (σ_ψ v)²/2) with the current's integral time scale (τ, or 2τ for the
-second-order current), and the drift fraction
-√2 σ / v that :mod:`estimator.weights` reads as ≈ the velocity error over the speed.
+aided loop damps it), the current's Gauss–Markov σ, integral time scale (τ, or 2τ for the
+second-order current) and order as the velocity error's Gauss–Markov part, the aiding DVL's
+scale-factor σ (``velocity_scale_sigma``), and the drift fraction √2 σ / v,
+σ = √(σ_c² + (σ_s v)²/2 + (σ_ψ v)²/2), that :mod:`estimator.weights` reads as ≈ the velocity
+error over the speed.
 """
 
 from __future__ import annotations
@@ -152,6 +153,8 @@ class StatedNav:
     ins_grade: str | None = None
     heading_sigma_rad: float | None = None
     heading_drift_rad_s: float | None = None
+    velocity_error_order: int | None = None
+    velocity_scale_sigma: float | None = None
 
 
 def legacy_stated(drift_fraction: float, schuler_ratio: float, random_error_ratio: float,
@@ -160,21 +163,28 @@ def legacy_stated(drift_fraction: float, schuler_ratio: float, random_error_rati
     unit = drift_fraction * speed_m_s
     return StatedNav(drift_fraction=float(drift_fraction), schuler_velocity_m_s=float(schuler_ratio * unit),
                      velocity_error_m_s=float(random_error_ratio * unit),
-                     velocity_error_tau_s=float(correlation_s))
+                     velocity_error_tau_s=float(correlation_s), velocity_error_order=1)
 
 
 def grade_stated(grade: InsGrade, speed_m_s: float, latitude_deg: float, current_sigma_m_s: float,
                  current_correlation_s: float, current_order: int = 1) -> StatedNav:
-    """The grade model's nominal statement (see the module docstring); ``speed_m_s`` nominal. The
-    stated correlation time is the current's integral time scale: τ (order 1), 2τ (order 2), the
-    first-order process with the same low-frequency power."""
+    """The grade model's nominal statement (see the module docstring); ``speed_m_s`` nominal.
+
+    Each part of the aided velocity error e_a is stated as what it is: the current's Gauss–Markov
+    process (σ, its integral time scale τ (order 1) or 2τ (order 2), and its order: a second-order
+    process is smooth, and a first-order one of the same σ and time scale has far more power at the
+    periods a spline cannot follow), the aiding DVL's scale factor (one error × the vehicle's
+    velocity: a position error × its path) and the heading σ. The drift fraction is the nominal
+    √2 σ_all / v of them all, σ_all = √(σ_c² + (σ_s v)²/2 + (σ_ψ v)²/2)."""
     heading = grade.heading_sigma_rad(latitude_deg)
     sigma = math.sqrt(current_sigma_m_s**2 + 0.5 * (grade.water_track_scale * speed_m_s) ** 2
                       + 0.5 * (heading * speed_m_s) ** 2)
     return StatedNav(drift_fraction=float(min(math.sqrt(2.0) * sigma / speed_m_s, 0.999)),
-                     schuler_velocity_m_s=0.0, velocity_error_m_s=float(sigma),
+                     schuler_velocity_m_s=0.0, velocity_error_m_s=float(current_sigma_m_s),
                      velocity_error_tau_s=float(current_order * current_correlation_s), ins_grade=grade.name,
-                     heading_sigma_rad=float(heading), heading_drift_rad_s=float(grade.gyro_bias_rad_s))
+                     heading_sigma_rad=float(heading), heading_drift_rad_s=float(grade.gyro_bias_rad_s),
+                     velocity_error_order=int(current_order),
+                     velocity_scale_sigma=float(grade.water_track_scale))
 
 
 def aided_loop(tau_s: float, dt_s: float) -> tuple[np.ndarray, np.ndarray]:

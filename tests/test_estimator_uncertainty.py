@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy.linalg import cholesky_banded
 
 from benchmarks.problems import exact_pairs, make_survey, rigid_rms
-from estimator import fit, method_preset
+from estimator import fit, method_preset, noise_draws
 from estimator import uncertainty as unc
 from estimator.dvl_screen import ScreenConfig, bridge_gaps, bridge_sigma_m, flag_velocity_outliers
 from estimator.errors import EstimatorError
@@ -242,7 +242,7 @@ def test_stated_ins_error_draws_are_back_smoothed_and_consistent():
                            dvl_white_m_s=0.0, ins_position_m=0.0, ins_position_tau_s=1.0,
                            ins_velocity_m_s=0.0, ins_velocity_tau_s=1.0, ins_schuler_velocity_m_s=0.05,
                            ins_gm_velocity_m_s=0.005, ins_gm_tau_s=600.0, gps_t_s=(0.0, 2500.0))
-    pos, vel = unc._smoothed_ins_error(np.random.default_rng(3), t, noise, 64)
+    pos, vel = noise_draws.smoothed_ins_error(np.random.default_rng(3), t, noise, 64)
     assert pos.shape == vel.shape == (t.size, 2, 64)
     # the smoothing line pins the error at the fixes: ≈ ε |pos| ≤ 1e-13 m for |pos| < 200 m; the
     # trapezoid identity holds to ≈ ε |pos| / Δt ≤ 1e-13 m/s
@@ -253,7 +253,7 @@ def test_stated_ins_error_draws_are_back_smoothed_and_consistent():
     assert 0.5 < np.abs(pos).max() < 200                                # metres, not mm or km
     # no stated error: nothing drawn
     plain = dataclasses.replace(noise, ins_schuler_velocity_m_s=0.0, ins_gm_velocity_m_s=0.0)
-    zero_pos, zero_vel = unc._smoothed_ins_error(np.random.default_rng(3), t, plain, 4)
+    zero_pos, zero_vel = noise_draws.smoothed_ins_error(np.random.default_rng(3), t, plain, 4)
     assert not zero_pos.any() and not zero_vel.any()
 
 

@@ -175,8 +175,14 @@ def test_stated_grade_figures_are_nominal():
     s0 = grade_stated(g, 1.5, 70.0, 0.0, 1800.0)
     s1 = grade_stated(g, 1.5, 70.0, 0.02, 1800.0)
     assert s0.schuler_velocity_m_s == 0.0 and s0.velocity_error_tau_s == 1800.0
-    assert s1.velocity_error_m_s == pytest.approx(math.sqrt(0.02**2 + s0.velocity_error_m_s**2))
-    assert s1.drift_fraction == pytest.approx(math.sqrt(2) * s1.velocity_error_m_s / 1.5)
+    # each part as what it is: the current's Gauss-Markov sigma and order, the aiding scale factor
+    assert s0.velocity_error_m_s == 0.0 and s1.velocity_error_m_s == 0.02
+    assert s1.velocity_error_order == 1 and s1.velocity_scale_sigma == g.water_track_scale
+    assert grade_stated(g, 1.5, 70.0, 0.02, 1800.0, 2).velocity_error_order == 2
+    # the drift fraction: all parts together, sqrt(2) sigma_all / v
+    heading = g.heading_sigma_rad(70.0)
+    sigma_all = math.sqrt(0.02**2 + 0.5 * (g.water_track_scale * 1.5) ** 2 + 0.5 * (heading * 1.5) ** 2)
+    assert s1.drift_fraction == pytest.approx(math.sqrt(2) * sigma_all / 1.5)
 
 
 def test_new_nav_fields_round_trip_netcdf(tmp_path):

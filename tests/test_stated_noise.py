@@ -87,7 +87,10 @@ ALLOWED = {
           "source", "scenario", "seed"},
     "nav": {"drift_fraction", "schuler_velocity_m_s", "velocity_error_m_s", "velocity_error_tau_s",
             # the INS grade's name and its datasheet heading accuracy and gyro bias (icesim/ins_grades.py)
-            "ins_grade", "heading_sigma_rad", "heading_drift_rad_s"},
+            "ins_grade", "heading_sigma_rad", "heading_drift_rad_s",
+            # the velocity error's Gauss–Markov order (the scenario's current model) and the aiding
+            # DVL's datasheet scale-factor σ (icesim/ins_grades.py water_track_scale)
+            "velocity_error_order", "velocity_scale_sigma"},
     "dvl": {"noise_model", "displacement_noise_fraction", "velocity_noise_m_s", "range_noise_m",
             "scale_factor_sigma"},
     "multibeam": {"range_noise_m"},

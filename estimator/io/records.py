@@ -143,6 +143,11 @@ class NavRecord:
     schuler_velocity_m_s: float | None = None
     velocity_error_m_s: float | None = None
     velocity_error_tau_s: float | None = None
+    # that part's Gauss–Markov order: 1 (None; rough, spectrum ∝ ω⁻²) or 2 (smooth, ∝ ω⁻⁴, e.g. tidal
+    # and inertial currents; velocity_error_tau_s is then its integral time scale, twice the pole's),
+    # and the scale-factor σ (fraction) of the aiding velocity: an error s × the vehicle's velocity
+    velocity_error_order: int | None = None
+    velocity_scale_sigma: float | None = None
     # the INS's datasheet identity and heading figures (all optional, stated, never a realised
     # draw): the grade's name, the heading σ at the start (rad) and the gyro bias (rad/s)
     ins_grade: str | None = None
@@ -170,6 +175,14 @@ class NavRecord:
         check_scalar("nav.schuler_velocity_m_s", self.schuler_velocity_m_s)
         check_scalar("nav.velocity_error_m_s", self.velocity_error_m_s)
         check_scalar("nav.velocity_error_tau_s", self.velocity_error_tau_s, positive=True)
+        check_scalar("nav.velocity_scale_sigma", self.velocity_scale_sigma)
+        order = self.velocity_error_order
+        if order is not None:
+            if isinstance(order, bool | np.bool_) or not isinstance(order, int | np.integer) \
+                    or order not in (1, 2):
+                raise SurveyError(f"nav.velocity_error_order = {order!r} must be 1 or 2 "
+                                  f"(the Gauss–Markov order)")
+            object.__setattr__(self, "velocity_error_order", int(order))
         check_scalar("nav.heading_sigma_rad", self.heading_sigma_rad)
         check_scalar("nav.heading_drift_rad_s", self.heading_drift_rad_s)
         if self.ins_grade is not None and not isinstance(self.ins_grade, str):
