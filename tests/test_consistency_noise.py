@@ -151,3 +151,15 @@ def test_grade_survey_states_each_part_and_the_fit_draws_it(tmp_path):
     noise = stated_noise_model(old, obs, sol, weights)
     assert noise.ins_gm_order == 1 and noise.ins_gm_tau_s == nav.velocity_error_tau_s
     assert noise.ins_scale_sigma == 0.0 and noise.vehicle_vel_ned_m_s is None
+
+
+def test_ins_check_compares_the_realised_error_with_the_statement():
+    """experiments.ins_check: the realised unfollowed INS error, and the statements' draws; the
+    first-order statement of the old survey is far rougher than the smooth current it described."""
+    from experiments import ins_check
+
+    (row,) = ins_check.check("small", [0], draws=40)
+    assert 0 < row["actual_unfollowed_m"] < row["actual_m"]
+    assert 0 < row["stated_unfollowed_m"] < row["old_unfollowed_m"]
+    assert "| RMS |" in ins_check.markdown([row])
+    assert ins_check.entry(["--elements", "0"]) == 2
