@@ -171,6 +171,8 @@ def _fit_columns(estimate) -> dict[str, Any]:
     for name, value in (diagnostics.get("calibration") or {}).items():
         if isinstance(value, dict):     # estimator.calibration: an estimated sensor error and its σ
             row[f"calibration_{name}"], row[f"calibration_{name}_sigma"] = value["value"], value["sigma"]
+    for name, value in (diagnostics.get("nees_sampled") or {}).items():   # the draws' own NEES spread
+        row[f"nees_sampled_{name}"] = value
     return row
 
 
