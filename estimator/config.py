@@ -10,7 +10,8 @@ components say *how*, each of them something a sweep can vary on its own:
 - ``search`` (:class:`SearchConfig`): the outer search over the heading spline;
 - ``robust`` (:class:`RobustConfig`): a robust loss by IRLS;
 - ``screening`` (:class:`ScreeningConfig`): DVL screening before the fit;
-- ``uncertainty`` (:class:`UncertaintyConfig`): the covariances in the Estimate.
+- ``uncertainty`` (:class:`UncertaintyConfig`): the covariances in the Estimate;
+- ``auto`` (:class:`~estimator.auto_config.AutoConfig`): the ``auto`` preset's spline selection.
 
 A field is set by its dotted name, ``config.replace(**{"pairs.cap_m": 20})`` or
 ``config.with_overrides({"pairs": {"cap_m": 20}})``, and read as ``config.pairs.cap_m`` (or
@@ -53,20 +54,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from estimator.auto_config import AutoConfig
 from estimator.config_aliases import ALIASES, install_alias_properties, warn_deprecated
-from estimator.errors import EstimatorError
+from estimator.errors import ConfigError, EstimatorError
 
 OBJECTIVES = ("A1", "A2", "A3", "A4", "A5")
 # the names PairsConfig.source accepts: "auto" and the pair sources of estimator.pairs.sources.PAIR_SOURCES
 PAIR_SOURCE_NAMES = ("auto", "track", "given", "icp", "survey")
-
-
-class ConfigError(EstimatorError):
-    """A config field has a bad value. ``owner.field = value: why``; the message names all four."""
-
-    def __init__(self, owner: str, field: str, value: Any, why: str) -> None:
-        super().__init__(f"{owner}.{field} = {value!r}: {why}")
-        self.owner, self.field, self.value, self.why = owner, field, value, why
 
 
 # ---- checks (each names the config, the field and the value) -----------------------------------
@@ -275,7 +269,7 @@ class UncertaintyConfig:
 
 COMPONENTS: dict[str, type] = {
     "weights": WeightsConfig, "pairs": PairsConfig, "search": SearchConfig, "robust": RobustConfig,
-    "screening": ScreeningConfig, "uncertainty": UncertaintyConfig,
+    "screening": ScreeningConfig, "uncertainty": UncertaintyConfig, "auto": AutoConfig,
 }
 
 
@@ -310,6 +304,7 @@ class FitConfig:
     robust: RobustConfig = RobustConfig()
     screening: ScreeningConfig = ScreeningConfig()
     uncertainty: UncertaintyConfig = UncertaintyConfig()
+    auto: AutoConfig = AutoConfig()  # noqa: RUF009 - frozen; the auto method's selection, off by default
 
     def __init__(self, **values: Any) -> None:
         # stacklevel 3: _merge, __init__, the caller
@@ -485,6 +480,11 @@ _PRESETS: dict[str, tuple[str, FitConfig]] = {
                                heading_elements=1, heading_degree=1, objectives=("A1", "A4", "A5"),
                                pairs=PairsConfig(source="icp", icp_track="ins"),
                                screening=ScreeningConfig(dvl=False))),
+    # the recommended method (estimator.auto); hook: switch the DVL calibration (calibration.*) on here
+    "auto": ("the splines chosen from the data (least stated map RMS over a mission-scaled grid), "
+             "weights 1/sigma^2 with 2 variance-component passes, covariance sampled (200 draws)",
+             FitConfig(name="auto", weights=WeightsConfig(scheme="sigma", variance_iterations=2),
+                       uncertainty=UncertaintyConfig(samples=200), auto=AutoConfig(enabled=True))),
 }
 
 

@@ -7,3 +7,11 @@ class EstimatorError(ValueError):
 
 class SurveyError(EstimatorError):
     """A survey (in memory or on disk) violates the documented format."""
+
+
+class ConfigError(EstimatorError):
+    """A config field has a bad value. ``owner.field = value: why``; the message names all four."""
+
+    def __init__(self, owner: str, field: str, value, why: str) -> None:
+        super().__init__(f"{owner}.{field} = {value!r}: {why}")
+        self.owner, self.field, self.value, self.why = owner, field, value, why

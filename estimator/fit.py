@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from estimator import dvl_screen, inner, uncertainty
+from estimator import auto, dvl_screen, inner, uncertainty
 from estimator.blas_threads import single_blas_thread
 from estimator.config import FitConfig, method_preset
 from estimator.errors import EstimatorError
@@ -146,6 +146,8 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
     config = resolve_config(config)
     if not isinstance(survey, Survey):
         raise EstimatorError(f"survey must be an estimator.Survey, got {type(survey).__name__}")
+    if config.auto.enabled:     # the auto method: the splines chosen from the data (estimator.auto)
+        return auto.fit_auto(survey, config, pairs, heading, pair_source, _fit, prepare)
     config = resolve_pair_source(config, survey, pairs)
     sigma = config.weights.scheme == "sigma"
     if sigma and config.weights.variance_iterations > 0:
