@@ -29,10 +29,10 @@ with the mission: element counts 2, 3, 4, 6, 9, … (ratio ``auto.growth``) up t
 over ``auto.min_span_s``. The search is coordinate descent over that grid (heading counts, then
 position counts, until neither moves; heading first, since position elements can absorb a heading
 misfit that neither h nor s sees), each one-dimensional sweep from the current count up (then, if
-nothing there was lower, down) until ``auto.patience`` candidates in a row do not lower the score. Then one final fit with the chosen splines and the
-config's own uncertainty (``auto`` preset: sampled); with ``auto.full_rate`` ``"always"`` at every
-DVL ping (``weights.correlated_noise``, as ``full``), with ``"select"`` at both rates, keeping the
-one whose score is lower.
+nothing there was lower, down) until ``auto.patience`` candidates in a row do not lower the score.
+Then one final fit with the chosen splines and the config's own uncertainty (``auto`` preset:
+sampled); with ``auto.full_rate`` ``"always"`` at every DVL ping (``weights.correlated_noise``, as
+``full``), with ``"select"`` at both rates, keeping the one whose score is lower.
 
 The choices and every candidate's score go into ``estimate.diagnostics["auto"]``. Nothing but the
 survey and the fit is read; never the truth.

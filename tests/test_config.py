@@ -62,7 +62,8 @@ def plain(value):
 def test_every_old_name_has_a_new_home_and_the_method_list_is_unchanged():
     assert set(OLD_PAPER) == set(ALIASES) | set(OWN_FIELDS)
     assert not set(ALIASES) & set(OWN_FIELDS)
-    new_fields = {"pairs.icp_track"}   # added after the flat names: no deprecated alias
+    # added after the flat names: no deprecated alias
+    new_fields = {"pairs.icp_track", *(n for n in FitConfig.names() if n.startswith("auto."))}
     dotted = [n for n in FitConfig.names() if "." in n and n not in new_fields]
     assert sorted(ALIASES.values()) == sorted(dotted)
     # the old methods keep their names and order; methods added since ("baseline-icp") follow
