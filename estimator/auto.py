@@ -22,9 +22,8 @@ h alone runs to the most flexible candidates and s alone to the stiffest; togeth
 map error on the paper's and faster-turning scenarios.
 
 Each candidate is a cheap fit: a sounding every ``auto.selection_interval_s``, the analytic
-covariance, weights
-1/σ² (the DVL's as the survey states them, the INS's by ``weights.variance_iterations`` passes of
-variance components); its held-out refits keep those σ's and its loop pairs. The candidates scale
+covariance, weights 1/σ² (the DVL's as the survey states them, the INS's by
+``weights.variance_iterations`` passes of variance components); its held-out refits keep those σ's and its loop pairs. The candidates scale
 with the mission: element counts 2, 3, 4, 6, 9, … (ratio ``auto.growth``) up to the mission's duration
 over ``auto.min_span_s``. The search is coordinate descent over that grid (heading counts, then
 position counts, until neither moves; heading first, since position elements can absorb a heading
