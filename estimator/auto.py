@@ -21,17 +21,17 @@ Measured during development (truth used only to evaluate; ``docs/method.md``, "T
 h alone runs to the most flexible candidates and s alone to the stiffest; together they track the
 map error on the paper's and faster-turning scenarios.
 
-Each candidate is a cheap fit: a sounding every ``auto.selection_interval_s``, the analytic
-covariance, weights 1/σ² (the DVL's as the survey states them, the INS's by
-``weights.variance_iterations`` passes of variance components); its held-out refits keep those σ's and its loop pairs. The candidates scale
+Each candidate is a cheap fit: a sounding every ``auto.selection_interval_s``, the analytic covariance,
+weights 1/σ² (the DVL's as the survey states them, the INS's by ``weights.variance_iterations`` passes
+of variance components); its held-out refits keep those σ's and its loop pairs. The candidates scale
 with the mission: element counts 2, 3, 4, 6, 9, … (ratio ``auto.growth``) up to the mission's duration
-over ``auto.min_span_s``. The search is coordinate descent over that grid (heading counts, then
-position counts, until neither moves; heading first, since position elements can absorb a heading
-misfit that neither h nor s sees), each one-dimensional sweep from the current count up (then, if
-nothing there was lower, down) until ``auto.patience`` candidates in a row do not lower the score.
-Then one final fit with the chosen splines and the config's own uncertainty (``auto`` preset:
-sampled); with ``auto.full_rate`` ``"always"`` at every DVL ping (``weights.correlated_noise``, as
-``full``), with ``"select"`` at both rates, keeping the one whose score is lower.
+over ``auto.min_span_s``. The search is coordinate descent over that grid (heading counts, then position
+counts, until neither moves; heading first, since position elements can absorb a heading misfit that
+neither h nor s sees), each one-dimensional sweep from the current count up (then, if nothing there was
+lower, down) until ``auto.patience`` candidates in a row do not lower the score. Then one final fit with
+the chosen splines and the config's own uncertainty (``auto`` preset: sampled); with ``auto.full_rate``
+``"always"`` at every DVL ping (``weights.correlated_noise``, as ``full``), with ``"select"`` at both
+rates, keeping the one whose score is lower.
 
 The choices and every candidate's score go into ``estimate.diagnostics["auto"]``. Nothing but the
 survey and the fit is read; never the truth.
@@ -171,6 +171,13 @@ def fit_auto(survey: Survey, config: FitConfig, pairs, heading, pair_source, fit
     ``(estimate, pair report)`` with ``estimate.diagnostics["auto"]``."""
     start = time.perf_counter()
     auto = config.auto
+    if pairs is not None and (auto.full_rate != "never"
+                              or config.sounding_interval_s != auto.selection_interval_s):
+        raise EstimatorError(
+            f"auto: given pairs index the soundings of one interval, but the selection fits a sounding every "
+            f"auto.selection_interval_s = {auto.selection_interval_s} s and the final fit every "
+            f"{config.sounding_interval_s} s (auto.full_rate = {auto.full_rate!r}); use equal intervals and "
+            f"full_rate 'never', or a pair source (pairs.source)")
     t = np.asarray(survey.dvl.t_s, dtype=np.float64)
     duration = float(t[-1] - t[0]) if t.size else float("nan")
     ladder = element_ladder(duration, auto.min_span_s, auto.growth)

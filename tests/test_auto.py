@@ -129,6 +129,14 @@ def test_no_fittable_candidate_is_a_clear_error():
         fit_auto(_fake_survey(600.0), method_preset("auto"), None, None, None, failing, None)
 
 
+def test_given_pairs_must_index_the_soundings_every_fit_uses():
+    pairs = np.array([[10.0, 1.0, 0.0]])
+    for change in ({"auto.full_rate": "always"}, {"auto.selection_interval_s": 4.0}):
+        with pytest.raises(EstimatorError, match=r"auto: given pairs index the soundings of one interval"):
+            fit_auto(_fake_survey(600.0), method_preset("auto").replace(**change), pairs, None, None,
+                     None, None)
+
+
 def test_stated_map_rms_is_inf_without_a_covariance():
     assert stated_map_rms_m(SimpleNamespace(sounding_shape_cov_b_m2=None)) == float("inf")
     cov = np.array([[[0.09, 0.0], [0.0, 0.16]]] * 3)
