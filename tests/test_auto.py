@@ -31,6 +31,7 @@ def test_the_ladder_grows_geometrically_up_to_the_missions_duration_over_the_sho
 
 @pytest.mark.parametrize(("field", "value"), [("enabled", 1), ("min_span_s", 0.0), ("growth", 1.0),
                                               ("patience", 0), ("selection_interval_s", -2.0),
+                                              ("folds", 1), ("block_s", 0),
                                               ("full_rate", "sometimes")])
 def test_a_bad_auto_field_names_itself_and_its_value(field, value):
     with pytest.raises(ConfigError, match=rf"^AutoConfig\.{field} = {value!r}: "):
@@ -171,3 +172,30 @@ def test_auto_fits_a_survey_and_reports_its_choice(noisy):
     # the map: the DVL points at the soundings against the truth, within a few times the stated RMS
     truth = noisy.point_b_m[est.ping_index]
     assert rigid_rms(est.sounding_b_m[:, :2], truth) < 5 * auto["score_m"] + 0.05
+
+
+# ---- the held-out score --------------------------------------------------------------------------
+def test_held_out_blocks_are_predicted_when_the_splines_can_follow_the_motion_and_not_otherwise():
+    # noise-free: the iceberg's yaw is quadratic in time, which a cubic heading spline holds exactly
+    # and a linear one cannot; the exact model predicts each held-out block's displacement to the
+    # discretisation of Eq. 10 (2 Hz pings), the stiff one misses it by the heading's curvature
+    from benchmarks.problems import exact_pairs
+    from estimator.auto_cv import block_labels, held_out_displacement_rms_m
+    from estimator.fit import prepare
+
+    syn = make_survey(loop_period_s=600.0, dvl_rate_hz=2.0, motion=Motion(rate1_rad_s2=4e-7))
+    scores = {}
+    for degree in (3, 1):
+        config = method_preset("paper").replace(heading_degree=degree, heading_elements=2,
+                                                **{"uncertainty.covariance": False})
+        t = syn.survey.dvl.t_s[::4]                       # the 2 s soundings of the selection
+        est = fit(syn.survey, config, pairs=exact_pairs(syn, t))
+        prepared = prepare(syn.survey, config, est.pairs)
+        scores[degree], blocks = held_out_displacement_rms_m(prepared, config, est.heading_control_rad[1:],
+                                                             folds=3, block_s=60.0)
+        assert blocks == np.unique(block_labels(prepared.obs.t_s, 60.0)).size
+    # exact: Eq. 10's trapezoid rule at 2 Hz errs by ~1e-4 m per 60-s block (measured 1e-4); 1 cm
+    # leaves room. Stiff: the best line leaves the quadratic yaw off by up to ½·4e-7·345² ≈ 0.024 rad,
+    # which turns a 60-s block (~110 m of track) by ~2.6 m (measured 1.6 m); a tenth of that bound
+    assert scores[3] < 0.01
+    assert scores[1] > 0.26
