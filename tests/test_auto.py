@@ -149,18 +149,18 @@ def test_stated_map_rms_is_inf_without_a_covariance():
 def noisy():
     # an iceberg whose yaw rate changes along the loop; nav error and DVL noise (a few cm/s)
     motion = Motion(rate0_rad_s=2e-4, rate1_rad_s2=4e-7)
-    return make_survey(loop_period_s=900.0, dvl_rate_hz=2.0, nav_error_m=2.0, dvl_vel_noise_m_s=0.01,
+    return make_survey(loop_period_s=600.0, dvl_rate_hz=2.0, nav_error_m=2.0, dvl_vel_noise_m_s=0.01,
                        motion=motion, seed=3)
 
 
 def test_auto_fits_a_survey_and_reports_its_choice(noisy):
-    config = method_preset("auto").replace(**{"auto.min_span_s": 60.0, "uncertainty.samples": 0})
+    config = method_preset("auto").replace(**{"auto.min_span_s": 150.0, "uncertainty.samples": 0})
     est = fit(noisy.survey, config)
     auto = est.diagnostics["auto"]
     assert est.config.name == "auto" and est.config.auto.enabled
     assert (est.config.position_elements, est.config.heading_elements) == \
         (auto["position_elements"], auto["heading_elements"])
-    assert auto["ladder"] == element_ladder(auto["duration_s"], 60.0, 1.5)
+    assert auto["ladder"] == element_ladder(auto["duration_s"], 150.0, 1.5) == [2, 3, 4]
     assert auto["score_m"] == min(row["score_m"] for row in auto["candidates"])
     assert np.all(np.isfinite(est.sounding_b_m)) and est.sounding_shape_cov_b_m2 is not None
     # the score: held-out and stated parts in quadrature; the final fit is the chosen candidate
