@@ -11,6 +11,7 @@ components say *how*, each of them something a sweep can vary on its own:
 - ``robust`` (:class:`RobustConfig`): a robust loss by IRLS;
 - ``screening`` (:class:`ScreeningConfig`): DVL screening before the fit;
 - ``uncertainty`` (:class:`UncertaintyConfig`): the covariances in the Estimate;
+- ``calibration`` (:class:`CalibrationConfig`): sensor errors estimated in the fit (off by default).
 - ``auto`` (:class:`~estimator.auto_config.AutoConfig`): the ``auto`` preset's spline selection.
 
 A field is set by its dotted name, ``config.replace(**{"pairs.cap_m": 20})`` or
@@ -40,6 +41,9 @@ The presets:
   that share one noise draw inflated so that they carry that draw's information once
   (``weights.correlated_noise``, see :mod:`estimator.weights`); its covariance is sampled from the
   sensors' noise model (``uncertainty.samples``), which honours the DVL's correlated noise.
+- ``robust``: ``paper`` with every DVL ping screened on the ice's inertial velocity
+  (``robust.pings``, :mod:`estimator.ping_robust`), INS position jumps taken out
+  (``robust.nav_jumps = "remove"``, :mod:`estimator.fault_checks`) and a Cauchy loss on A2 and A4.
 
 The other presets select a sounding every 2 s (the paper does not state its selection; n ≈ 1250
 for its 38-min loop).
@@ -49,73 +53,25 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from estimator.auto_config import AutoConfig
 from estimator.config_aliases import ALIASES, install_alias_properties, warn_deprecated
-from estimator.errors import ConfigError, EstimatorError
+from estimator.config_checks import ConfigError
+from estimator.config_checks import choice as _choice
+from estimator.config_checks import fail as _fail
+from estimator.config_checks import flag as _flag
+from estimator.config_checks import integer as _integer
+from estimator.config_checks import is_number as _is_number
+from estimator.config_checks import objective_tuple as _objective_tuple
+from estimator.config_checks import positive as _positive
+from estimator.errors import EstimatorError
 
 OBJECTIVES = ("A1", "A2", "A3", "A4", "A5")
 # the names PairsConfig.source accepts: "auto" and the pair sources of estimator.pairs.sources.PAIR_SOURCES
-PAIR_SOURCE_NAMES = ("auto", "track", "given", "icp", "survey")
-
-
-# ---- checks (each names the config, the field and the value) -----------------------------------
-def _fail(config: Any, name: str, why: str) -> None:
-    raise ConfigError(type(config).__name__, name, getattr(config, name), why)
-
-
-def _is_number(value: Any) -> bool:
-    try:
-        return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    except OverflowError:  # an int too large for a float
-        return False
-
-
-def _integer(config: Any, name: str, minimum: int) -> None:
-    value = getattr(config, name)
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        _fail(config, name, f"must be an integer >= {minimum}")
-
-
-def _positive(config: Any, name: str, optional: bool = False) -> None:
-    value = getattr(config, name)
-    if optional and value is None:
-        return
-    if not _is_number(value) or not value > 0:
-        _fail(config, name, "must be None (derived from the survey) or a finite number > 0" if optional
-              else "must be a finite number > 0")
-
-
-def _flag(config: Any, name: str) -> None:
-    if not isinstance(getattr(config, name), bool):
-        _fail(config, name, "must be true or false")
-
-
-def _choice(config: Any, name: str, choices: tuple[str, ...]) -> None:
-    value = getattr(config, name)
-    if not isinstance(value, str) or value not in choices:
-        _fail(config, name, f"unknown option; expected one of {list(choices)}")
-
-
-def _objective_tuple(config: Any, name: str, allowed: tuple[str, ...], what: str) -> None:
-    """Make a list (or one string) of objective names a tuple, and check its names."""
-    value = getattr(config, name)
-    if isinstance(value, str):
-        value = (value,)
-    if isinstance(value, list):
-        value = tuple(value)
-    object.__setattr__(config, name, value)
-    if not isinstance(value, tuple):
-        _fail(config, name, "must be a list of objective names")
-    for obj in value:
-        if not isinstance(obj, str) or obj not in allowed:
-            _fail(config, name, f"unknown objective {obj!r}; {what} {allowed}")
-    if len(set(value)) != len(value):
-        _fail(config, name, "must be a tuple without repeats")
+PAIR_SOURCE_NAMES = ("auto", "track", "given", "icp", "survey", "passes")
 
 
 # ---- the components ------------------------------------------------------------------------------
@@ -188,20 +144,20 @@ class PairsConfig:
     heading_model: str = "constant"  # the pairing heading: "constant" or "quadratic" rate
     refine_iterations: int = 1
     icp_track: str = "dvl"  # the "icp" source's seed motion: "dvl" (DVL track) or "ins" (INS poses only)
+    track_matching: str = "nearest"  # "track": "nearest", "register" or "checked" (estimator.pairs.register)
 
     def __post_init__(self) -> None:
         _choice(self, "source", PAIR_SOURCE_NAMES)
         _choice(self, "icp_track", ("dvl", "ins"))
-        _positive(self, "rate_bound_rad_s")
-        _integer(self, "rate_grid", 3)
+        _choice(self, "track_matching", ("nearest", "register", "checked"))
+        for name in ("rate_bound_rad_s", "max_distance_m", "cap_m"):
+            _positive(self, name)
+        for name, low in (("rate_grid", 3), ("max_count", 1), ("refine_iterations", 0)):
+            _integer(self, name, low)
         for name in ("early_fraction", "late_fraction"):
             if not _is_number(getattr(self, name)) or not 0 < getattr(self, name) < 1:
                 _fail(self, name, "must be a fraction in (0, 1)")
-        _positive(self, "max_distance_m")
-        _positive(self, "cap_m")
-        _integer(self, "max_count", 1)
         _choice(self, "heading_model", ("constant", "quadratic"))
-        _integer(self, "refine_iterations", 0)
 
 
 @dataclass(frozen=True)
@@ -226,17 +182,26 @@ class SearchConfig:
 
 @dataclass(frozen=True)
 class RobustConfig:
-    """A robust loss on the DVL objectives (A2, A3) and the loop pairs (A4), by IRLS
-    (estimator.robust): ``loss`` ``"linear"`` (plain least squares), ``"huber"`` or ``"cauchy"``."""
+    """A robust loss on A2, A3, A4 by IRLS (estimator.robust; ``loss`` linear, huber or cauchy);
+    ``pings``: screen every DVL ping on the ice's inertial velocity (estimator.ping_robust);
+    ``dvl_clock_offset_s``: a known DVL-to-INS clock offset, s, applied (estimator.clock);
+    ``nav_jumps``: INS position jumps "flag"ged or "remove"d (estimator.fault_checks)."""
 
     loss: str = "linear"
     iterations: int = 8
     objectives: tuple[str, ...] = ("A2", "A4")
+    pings: bool = False
+    dvl_clock_offset_s: float = 0.0
+    nav_jumps: str = "flag"
 
     def __post_init__(self) -> None:
         _objective_tuple(self, "objectives", ("A2", "A3", "A4"), "robust losses apply to")
         _choice(self, "loss", ("linear", "huber", "cauchy"))
         _integer(self, "iterations", 1)
+        _flag(self, "pings")
+        _choice(self, "nav_jumps", ("flag", "remove"))
+        if not (_is_number(self.dvl_clock_offset_s) and abs(self.dvl_clock_offset_s) <= 10):
+            _fail(self, "dvl_clock_offset_s", "must be a number of seconds in [-10, 10]")
 
 
 @dataclass(frozen=True)
@@ -267,9 +232,28 @@ class UncertaintyConfig:
             _fail(self, "samples", "must be 0 (analytic) or an integer >= 2")
 
 
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """Sensor errors estimated in the fit beside the heading (estimator.calibration), each on or off:
+    ``dvl_scale``, the DVL velocity scale-factor error k (reported = (1 + k) × true); ``dvl_yaw``, the
+    DVL's yaw misalignment (rad) about the vehicle's down axis; ``ins_heading_bias``, a constant
+    error (rad) of the INS's recorded yaw. ``iterations``: at most this many Gauss–Newton steps."""
+
+    dvl_scale: bool = False
+    dvl_yaw: bool = False
+    ins_heading_bias: bool = False
+    iterations: int = 4
+
+    def __post_init__(self) -> None:
+        for name in ("dvl_scale", "dvl_yaw", "ins_heading_bias"):
+            _flag(self, name)
+        _integer(self, "iterations", 1)
+
+
 COMPONENTS: dict[str, type] = {
     "weights": WeightsConfig, "pairs": PairsConfig, "search": SearchConfig, "robust": RobustConfig,
-    "screening": ScreeningConfig, "uncertainty": UncertaintyConfig, "auto": AutoConfig,
+    "screening": ScreeningConfig, "uncertainty": UncertaintyConfig, "calibration": CalibrationConfig,
+    "auto": AutoConfig,
 }
 
 
@@ -281,7 +265,8 @@ class FitConfig:
     What is estimated: position and heading B-splines of ``*_elements`` elements of degree
     ``*_degree``; a sounding every ``sounding_interval_s`` (0: every DVL ping); the ``objectives``
     of Eq. 1 (A1 required); Eq. 10 as ``"corrected"`` or as printed (``"literal"``). How: the
-    components ``weights``, ``pairs``, ``search``, ``robust``, ``screening``, ``uncertainty``.
+    components ``weights``, ``pairs``, ``search``, ``robust``, ``screening``, ``uncertainty``,
+    ``calibration``.
 
     Keyword arguments (and :meth:`replace`, :meth:`with_overrides`) take the fields by name, a
     component as its config or as a mapping of its fields, a component's field by its dotted name
@@ -304,6 +289,7 @@ class FitConfig:
     robust: RobustConfig = RobustConfig()
     screening: ScreeningConfig = ScreeningConfig()
     uncertainty: UncertaintyConfig = UncertaintyConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
     auto: AutoConfig = AutoConfig()  # noqa: RUF009 - frozen; the auto method's selection, off by default
 
     def __init__(self, **values: Any) -> None:
@@ -480,6 +466,9 @@ _PRESETS: dict[str, tuple[str, FitConfig]] = {
                                heading_elements=1, heading_degree=1, objectives=("A1", "A4", "A5"),
                                pairs=PairsConfig(source="icp", icp_track="ins"),
                                screening=ScreeningConfig(dvl=False))),
+    "robust": ("paper, with every DVL ping screened on the ice's inertial velocity, INS position jumps "
+               "taken out and a Cauchy loss on A2 and A4",
+               FitConfig(name="robust", robust=RobustConfig(loss="cauchy", pings=True, nav_jumps="remove"))),
     # the recommended method (estimator.auto); hook: switch the DVL calibration (calibration.*) on here
     "auto": ("the splines chosen from the data (least stated map RMS over a mission-scaled grid), "
              "weights 1/sigma^2 with 2 variance-component passes, covariance sampled (200 draws)",

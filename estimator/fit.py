@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from estimator import auto, dvl_screen, inner, uncertainty
+from estimator import auto, calibration, dvl_screen, inner, robust_inputs, uncertainty
 from estimator.blas_threads import single_blas_thread
 from estimator.config import FitConfig, method_preset
 from estimator.errors import EstimatorError
@@ -26,7 +26,8 @@ from estimator.frames import rotate
 from estimator.io import Survey
 from estimator.observations import Observations, build_observations
 from estimator.outer import HeadingSearch, outer_search
-from estimator.pairs.closure import closure_objective, pairs_on_track
+from estimator.pairs import passes as several_loops
+from estimator.pairs.closure import closure_objective
 from estimator.pairs.sources import find_pairs
 from estimator.pairs.tracks import sounding_track
 from estimator.pairs.types import LoopPairs, PairSource, SourceReport
@@ -121,9 +122,10 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, headin
     Raises :class:`EstimatorError` on bad input; never returns a non-finite map.
     """
     with single_blas_thread():
-        est, report = _fit(survey, config, pairs, heading, pair_source)
+        inputs = robust_inputs.prepare_survey(survey, resolve_config(config))   # config.robust
+        est, report = _fit(inputs.survey, config, pairs, heading, pair_source)
     # the Estimate's times are on the survey's clock: it carries the survey's epoch
-    return _with_report(dataclasses.replace(est, epoch_utc=survey.epoch_utc), report)
+    return _with_report(inputs.annotate(dataclasses.replace(est, epoch_utc=survey.epoch_utc)), report)
 
 
 def _with_report(est: Estimate, report: SourceReport | None) -> Estimate:
@@ -169,7 +171,7 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
     else:
         c0 = rate0 * (psi_basis.greville_s()[1:] - obs.t_s[0])
     solves, refinements, notes = 0, 0, []
-    refine = (loop is not None and loop.source == "track" and "A4" in config.objectives
+    refine = (loop is not None and loop.source in several_loops.REPAIRED and "A4" in config.objectives
               and config.pairs.refine_iterations > 0)
     if refine and {"A2", "A3"} & set(config.objectives):
         # Pairs from a constant-rate track can be off when the rate varies. Fit the heading without
@@ -192,6 +194,10 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
         result = outer_search(search, config, c_new)
         solves += result.inner_solves
         refinements += 1
+    calib = None
+    if calibration.enabled(config):   # sensor calibration beside the heading (estimator.calibration)
+        search, result, calib = calibration.calibrate(search, config, result, config.weights.scheme)
+        solves, problem, obs = solves + result.inner_solves, search.problem, search.obs
     flags: dict[str, np.ndarray] = {}
     if config.robust.loss != "linear":
         problem, search, result, flags, irls_notes = _irls(obs, config, problem, search, result)
@@ -217,6 +223,7 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
                           warnings, search, time.perf_counter() - start, cov)
     est.diagnostics["loop_refinements"] = refinements
     est.diagnostics["notes"] = notes
+    calibration.record(est.diagnostics, calib)
     if flags:
         est.flags.update(flags)
         est.diagnostics["rejected"] = {name: int(np.count_nonzero(v)) for name, v in flags.items()
@@ -356,7 +363,7 @@ def _repair(obs, config, loop, problem, search, c_free, weights):
     if closure_objective(obs, config, loop.rate_rad_s, points=points) >= current:
         return loop, problem, search, None
     try:
-        new = pairs_on_track(obs, config, loop.rate_rad_s, points=points)
+        new = several_loops.repair(obs, config, loop, points)
     except EstimatorError:
         return loop, problem, search, None
     if new.k.size == loop.k.size and np.all(new.k == loop.k) and np.all(new.j == loop.j) \
@@ -451,12 +458,16 @@ def _fit_known_heading(survey: Survey, config: FitConfig, pairs, heading, start:
     if loop is not None and loop.source.startswith("track"):       # pair on the track of this heading
         points = sounding_track(obs, psi, rate, search.integrator)
         try:
-            new = pairs_on_track(obs, config, loop.rate_rad_s, points=points)
+            new = several_loops.repair(obs, config, loop, points)
             loop = new
             problem = dataclasses.replace(problem, **_pair_rows(new, weights))
             search = search.with_problem(problem)
         except EstimatorError as exc:
             warnings.append(f"pairs on the known heading's track failed ({exc}); kept the first pairs")
+    calib = None
+    if calibration.enabled(config):
+        search, calib = calibration.calibrate_known_heading(search, config, psi, rate, config.weights.scheme)
+        obs = search.obs
     sol = search.evaluate_heading(psi, rate)
     # the Estimate's heading spline: least squares to the known heading at the pings (ψ(t_1) free)
     basis = psi_basis.values(t).toarray()
@@ -474,4 +485,5 @@ def _fit_known_heading(survey: Survey, config: FitConfig, pairs, heading, start:
     est = _build_estimate(config, obs, pos_basis, psi_basis, heading_c, sol, loop, weights, result,
                           warnings, search, time.perf_counter() - start, cov)
     est.diagnostics["heading_source"] = "given"
+    calibration.record(est.diagnostics, calib)
     return est, prep.pair_report

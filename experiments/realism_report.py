@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from experiments.realism_axes import Axis, PlannedPoint
+from experiments.study_runs import FLOOR
 from experiments.sweep_plots import method_colours
 
 EXTRA_METRICS = ("rms_warp_m", "map_rms_m", "loop_gap_rms_m", "loop_gap_p2p_rms_m", "heading_rmse_deg")
@@ -268,7 +269,8 @@ def findings(summary: Sequence[Mapping[str, Any]], axes: Sequence[Axis], methods
         for series, _ in axis.series:
             winners = []
             for label in dict.fromkeys(r["point"] for r in measured if r["series"] == series):
-                cells = [r for r in measured if r["series"] == series and r["point"] == label]
+                cells = [r for r in measured if r["series"] == series and r["point"] == label
+                         and not r["method"].endswith(FLOOR)]    # a floor is not a method
                 if len(cells) >= 2:
                     winners.append((label, min(cells, key=lambda r: r["median"])["method"]))
             if winners and len({w for _, w in winners}) > 1:
@@ -308,4 +310,38 @@ def findings(summary: Sequence[Mapping[str, Any]], axes: Sequence[Axis], methods
             lines.append(f"- {where}, `{r['method']}`: "
                          f"{r['n_runs'] - r['n_ok']} of {r['n_runs']} failed: {r['note']}")
         lines.append("")
+    return "\n".join(lines)
+
+
+def floor_findings(summary: Sequence[Mapping[str, Any]], axes: Sequence[Axis], methods: Sequence[str],
+                   max_ratio: float) -> str:
+    """The findings' section on the known-heading floor: per method, its median / its floor's median
+    (the column ``"<method> floor"``) at every point where both were measured, and the points
+    where the ratio exceeds ``max_ratio``."""
+    from experiments.study_runs import floor_label
+
+    names = {a.name for a in axes}
+    lines = ["## Against the known-heading floor", "",
+             f"Each method's median / the median of its own fit with the true heading given, at every point "
+             f"where both ran; the points above {max_ratio:g} are named.", ""]
+    floors = {(r["axis"], r["series"], r["point"], r["method"]): r for r in summary
+              if r["status"] == "ok" and r["axis"] in names}
+    for method in methods:
+        ratios = []
+        for r in summary:
+            floor = floors.get((r["axis"], r["series"], r["point"], floor_label(method)))
+            if r["method"] == method and r["status"] == "ok" and floor is not None and floor["median"] > 0:
+                ratios.append((" ".join(filter(None, (r["axis"], r["series"], r["point"]))),
+                               r["median"] / floor["median"]))
+        if not ratios:
+            lines.append(f"- `{method}`: no point with its floor measured.")
+            continue
+        over = [(where, q) for where, q in ratios if q > max_ratio]
+        worst = max(ratios, key=lambda t: t[1])
+        text = (f"- `{method}`: {len(ratios) - len(over)} of {len(ratios)} points within {max_ratio:g} × its "
+                f"floor; worst {worst[1]:.2f} at {worst[0]}")
+        if over:
+            text += "; above: " + ", ".join(f"{where} ({q:.2f})" for where, q in over)
+        lines.append(text + ".")
+    lines.append("")
     return "\n".join(lines)

@@ -42,7 +42,11 @@ is an error)::
                 dvl_dropout_start_s = [t0, t1, ...], dvl_dropout_mode = "missing" | "lock_loss",
                 dvl_sentinel_fraction, time_jitter_s, duplicate_fraction,
                 multibeam_spike_fraction, multibeam_spike_m, loop_closures,
-                loop_closure_spacing_s, false_pair_fraction
+                loop_closure_spacing_s, false_pair_fraction, false_pair_min_offset_m,
+                false_pair_max_offset_m, gps_fix_sigma_m, gps_gross_fix_m,
+                gps_gross_fix = "start" | "end", dvl_clock_offset_s, dvl_clock_drift_ppm,
+                abort_fraction, ins_jump_m, ins_jump_at_fraction,
+                multibeam_water_column_fraction, multibeam_second_side_fraction
                 (every default means "no fault"; see :class:`Faults` and :mod:`icesim.faults`)
     [mission]   epoch_utc (the UTC date-time of t = 0, ISO 8601; default :data:`DEFAULT_EPOCH_UTC`)
 """
@@ -134,6 +138,10 @@ class Scenario:
         if self.vehicle.depth_range_m[1] >= self.iceberg.draft_m:
             fail("vehicle.depth_range_m", list(self.vehicle.depth_range_m),
                   f"must stay shallower than the keel draft {self.iceberg.draft_m} m")
+        for i, z in enumerate(self.vehicle.loop_depths_m):
+            if z >= self.iceberg.draft_m:
+                fail(f"vehicle.loop_depths_m[{i}]", z,
+                     f"must be shallower than the keel draft {self.iceberg.draft_m} m")
 
     # ---- dict / TOML -------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -189,7 +197,8 @@ def _nest(overrides: Mapping[str, Any]) -> dict[str, Any]:
     return nested
 
 
-_LIST_KEYS = frozenset({"faults.dvl_dropout_start_s"})  # variable-length lists; other tuples are pairs
+# variable-length lists; other tuples are pairs
+_LIST_KEYS = frozenset({"faults.dvl_dropout_start_s", "vehicle.loop_depths_m"})
 
 
 def _coerce(key: str, value: Any, template: Any) -> Any:
