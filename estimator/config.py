@@ -12,6 +12,7 @@ components say *how*, each of them something a sweep can vary on its own:
 - ``screening`` (:class:`ScreeningConfig`): DVL screening before the fit;
 - ``uncertainty`` (:class:`UncertaintyConfig`): the covariances in the Estimate;
 - ``calibration`` (:class:`CalibrationConfig`): sensor errors estimated in the fit (off by default).
+- ``auto`` (:class:`~estimator.auto_config.AutoConfig`): the ``auto`` preset's spline selection.
 
 A field is set by its dotted name, ``config.replace(**{"pairs.cap_m": 20})`` or
 ``config.with_overrides({"pairs": {"cap_m": 20}})``, and read as ``config.pairs.cap_m`` (or
@@ -56,6 +57,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from estimator.auto_config import AutoConfig
 from estimator.config_aliases import ALIASES, install_alias_properties, warn_deprecated
 from estimator.config_checks import ConfigError
 from estimator.config_checks import choice as _choice
@@ -251,6 +253,7 @@ class CalibrationConfig:
 COMPONENTS: dict[str, type] = {
     "weights": WeightsConfig, "pairs": PairsConfig, "search": SearchConfig, "robust": RobustConfig,
     "screening": ScreeningConfig, "uncertainty": UncertaintyConfig, "calibration": CalibrationConfig,
+    "auto": AutoConfig,
 }
 
 
@@ -287,6 +290,7 @@ class FitConfig:
     screening: ScreeningConfig = ScreeningConfig()
     uncertainty: UncertaintyConfig = UncertaintyConfig()
     calibration: CalibrationConfig = CalibrationConfig()
+    auto: AutoConfig = AutoConfig()  # noqa: RUF009 - frozen; the auto method's selection, off by default
 
     def __init__(self, **values: Any) -> None:
         # stacklevel 3: _merge, __init__, the caller
@@ -465,6 +469,11 @@ _PRESETS: dict[str, tuple[str, FitConfig]] = {
     "robust": ("paper, with every DVL ping screened on the ice's inertial velocity, INS position jumps "
                "taken out and a Cauchy loss on A2 and A4",
                FitConfig(name="robust", robust=RobustConfig(loss="cauchy", pings=True, nav_jumps="remove"))),
+    # the recommended method (estimator.auto); hook: switch the DVL calibration (calibration.*) on here
+    "auto": ("the splines chosen from the data (least stated map RMS over a mission-scaled grid), "
+             "weights 1/sigma^2 with 2 variance-component passes, covariance sampled (200 draws)",
+             FitConfig(name="auto", weights=WeightsConfig(scheme="sigma", variance_iterations=2),
+                       uncertainty=UncertaintyConfig(samples=200), auto=AutoConfig(enabled=True))),
 }
 
 

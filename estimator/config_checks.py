@@ -6,15 +6,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from estimator.errors import EstimatorError
+from estimator.errors import ConfigError
 
-
-class ConfigError(EstimatorError):
-    """A config field has a bad value. ``owner.field = value: why``; the message names all four."""
-
-    def __init__(self, owner: str, field: str, value: Any, why: str) -> None:
-        super().__init__(f"{owner}.{field} = {value!r}: {why}")
-        self.owner, self.field, self.value, self.why = owner, field, value, why
+__all__ = ["ConfigError", "choice", "fail", "flag", "integer", "is_number", "objective_tuple", "positive"]
 
 
 # ---- checks (each names the config, the field and the value) -----------------------------------

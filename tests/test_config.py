@@ -65,6 +65,7 @@ def test_every_old_name_has_a_new_home_and_the_method_list_is_unchanged():
     new_fields = {"pairs.icp_track", "pairs.track_matching",   # added after the flat names: no alias
                   "robust.pings", "robust.dvl_clock_offset_s", "robust.nav_jumps"}
     new_fields |= {n for n in FitConfig.names() if n.startswith("calibration.")}
+    new_fields |= {n for n in FitConfig.names() if n.startswith("auto.")}
     dotted = [n for n in FitConfig.names() if "." in n and n not in new_fields]
     assert sorted(ALIASES.values()) == sorted(dotted)
     # the old methods keep their names and order; methods added since ("baseline-icp") follow
