@@ -26,7 +26,7 @@ import argparse
 import json
 import logging
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +37,7 @@ from estimator.commandline import (
     add_standard_options,
     check_output_dir,
     configure_logging,
+    parse_assignments,
     parse_seeds,
     program_name,
     progress_bar,
@@ -171,9 +172,11 @@ RATIOS = [
 ]
 
 
-def specs(seeds: Sequence[int], nees_seeds: Sequence[int] = (), cases: Sequence[str] | None = None
-          ) -> list[tuple[str, dict[str, Any]]]:
-    """``(case, run_one spec)`` for every case × seed; the NEES case also runs ``nees_seeds``."""
+def specs(seeds: Sequence[int], nees_seeds: Sequence[int] = (), cases: Sequence[str] | None = None,
+          scenario_set: Mapping[str, Any] | None = None) -> list[tuple[str, dict[str, Any]]]:
+    """``(case, run_one spec)`` for every case × seed; the NEES case also runs ``nees_seeds``.
+    ``scenario_set``: scenario keys set in every case (a scenario of one's own making around
+    ``paper``); a case's own fault keys win."""
     out = []
     for name, case in CASES.items():
         if cases and name not in cases:
@@ -181,6 +184,8 @@ def specs(seeds: Sequence[int], nees_seeds: Sequence[int] = (), cases: Sequence[
         case_seeds = dict.fromkeys([*seeds, *nees_seeds]) if name == NEES_CASE else seeds
         for seed in case_seeds:
             spec = {"scenario": "paper", **case, "seed": seed}
+            if scenario_set:
+                spec["scenario_overrides"] = {**scenario_set, **case.get("scenario_overrides", {})}
             out.append((name, spec))
     return out
 
@@ -198,7 +203,8 @@ def load_rows(out: Path) -> list[dict[str, Any]]:
 def run_study(out: Path, seeds: Sequence[int], nees_seeds: Sequence[int] = (), *,
               workers: int | None = None, scheduler: str | None = None, resume: bool = False,
               cases: Sequence[str] | None = None, on_start: Callable[[int, int], None] | None = None,
-              progress: Callable[[], None] | None = None) -> list[dict[str, Any]]:
+              progress: Callable[[], None] | None = None,
+              scenario_set: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
     """Run what is not finished (with ``resume``, runs whose file exists are skipped) through
     :func:`experiments.sweep_exec.run_all`, write each run's file atomically as it finishes, and
     return every run file's row in ``out``. ``workers``: Dask LocalCluster processes (None: one per
@@ -208,7 +214,7 @@ def run_study(out: Path, seeds: Sequence[int], nees_seeds: Sequence[int] = (), *
     from experiments.sweep_store import write_json_atomic
 
     out.mkdir(parents=True, exist_ok=True)
-    planned = specs(seeds, nees_seeds, cases)
+    planned = specs(seeds, nees_seeds, cases, scenario_set)
     todo = {}
     for name, spec in planned:
         path = run_path(out, name, spec["seed"])
@@ -228,6 +234,31 @@ def run_study(out: Path, seeds: Sequence[int], nees_seeds: Sequence[int] = (), *
     sweep_exec.run_all([(key, spec) for key, (_, spec, _) in todo.items()], on_done, run_fn=run_one,
                        workers=workers, scheduler=scheduler)
     return load_rows(out)
+
+
+# the fit's warnings that flag a fault (estimator.fault_checks): the map must not be trusted
+FLAG_WARNINGS = ("do not trust this map", "INS position jump")
+
+
+def _flag_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
+    """Per case of the ratio table: runs refused with an error, mapped and flagged by the fit's
+    warnings (:data:`FLAG_WARNINGS`), mapped unflagged, and the worst unflagged map over the same
+    seed's reference map (the issue's bound for faults the fit must flag: 2)."""
+    lines = ["", "| case | refused | mapped, flagged | mapped, unflagged | worst unflagged / same seed's "
+             "reference |", "|---|---|---|---|---|"]
+    for _, case, ref, _ in RATIOS:
+        group = [r for r in by.get(case, []) if r["seed"] in seeds]
+        if not group or ref not in by:
+            continue
+        ok = [r for r in group if r["status"] == "ok"]
+        flagged = [r for r in ok if any(w in (r.get("warnings") or "") for w in FLAG_WARNINGS)]
+        reference = {r["seed"]: r["rms_warp_m"] for r in by[ref] if r["status"] == "ok"}
+        ratios = [r["rms_warp_m"] / reference[r["seed"]] for r in ok
+                  if r not in flagged and r["seed"] in reference]
+        worst = f"{max(ratios):.2f}" if ratios else "—"
+        lines.append(f"| {case} | {len(group) - len(ok)} | {len(flagged)} | {len(ok) - len(flagged)} "
+                     f"| {worst} |")
+    return lines
 
 
 def summary_markdown(rows: list[dict], seeds: Sequence[int], nees_seeds: Sequence[int] | None = None
@@ -253,15 +284,20 @@ def summary_markdown(rows: list[dict], seeds: Sequence[int], nees_seeds: Sequenc
              "|---|---|---|---|---|"]
     for case in CASES:
         group = [r for r in by.get(case, []) if r["seed"] in seeds]
+        if not group:       # a case this study did not run (--cases)
+            continue
         ok = sum(r["status"] == "ok" for r in group)
         lines.append(f"| {case} | {ok}/{len(group)} | {med(case):.3f} | {med(case, 'predicted_rms_m'):.3f} "
                      f"| {med(case, 'nees_mean'):.2f}, {mean(case, 'nees_mean'):.2f} |")
     lines += ["", "| comparison (medians) | ratio | requirement | holds |", "|---|---|---|---|"]
     for label, case, ref, bound in RATIOS:
+        if case not in by or ref not in by:
+            continue
         ratio = med(case) / med(ref)
         req = "reported" if bound is None else f"<= {bound}"
         holds = "" if bound is None else ("yes" if ratio <= bound else "NO")
         lines.append(f"| {label} | {ratio:.3f} | {req} | {holds} |")
+    lines += _flag_table(by, seeds)
     flagged = [(case, [r for r in by.get(case, []) if r["status"] == "ok" and r["seed"] in seeds
                        and r.get("n_false_pairs") is not None]) for case in CASES]
     flagged = [(case, group) for case, group in flagged if group]
@@ -306,6 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="folder of the run files and summary.md (default faults-study/)")
     parser.add_argument("--resume", action="store_true", help="skip the runs whose file exists in --out")
     parser.add_argument("--cases", nargs="+", choices=list(CASES), help="run only these cases")
+    parser.add_argument("--set", dest="scenario_set", action="append", default=[], metavar="KEY=VALUE",
+                        help="set a scenario key in every case, value as TOML (repeatable): a scenario "
+                        "of your own making around paper")
     parser.add_argument("--summarize", action="store_true",
                         help="run nothing: rebuild the summary from the run files in --out")
     add_standard_options(parser, progress=True)
@@ -327,7 +366,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         from experiments.run import validate_spec
 
-        for name, spec in specs(seeds[:1], (), args.cases):  # one spec per case: the values
+        scenario_set = parse_assignments(args.scenario_set, "--set")
+        for name, spec in specs(seeds[:1], (), args.cases, scenario_set):  # one spec per case: the values
             try:
                 validate_spec(spec)
             except ValueError as exc:
@@ -341,7 +381,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             rows = run_study(out, seeds, nees_seeds, workers=args.workers, scheduler=args.scheduler,
                              resume=args.resume, cases=args.cases, on_start=on_start,
-                             progress=lambda: bar.update(1))
+                             progress=lambda: bar.update(1), scenario_set=scenario_set)
     text = summary_markdown(rows, seeds, nees_seeds)
     (out / "summary.md").write_text(text, encoding="utf-8")
     sys.stdout.write(text)

@@ -38,3 +38,31 @@ def test_summary_reports_medians_ratios_and_the_nees_verdict():
     assert "| full / true-heading floor, paper DVL noise | 1.250 | <= 1.5 | yes |" in text
     assert "over 4 seeds" in text and "1.10 x dof" in text and "holds" in text
     assert "robust_clean seed 0: EstimatorError: x" in text
+
+
+def test_scenario_set_reaches_every_case_and_the_case_keys_win():
+    keys = {"vehicle.standoff_m": 40.0, "faults.dvl_outlier_sigma": 99.0}
+    planned = faults_study.specs([0], (), ["rpreset_clean", "rpreset_outliers_3sigma"], keys)
+    by_case = {name: spec for name, spec in planned}
+    assert by_case["rpreset_clean"]["scenario_overrides"] == keys
+    three = by_case["rpreset_outliers_3sigma"]["scenario_overrides"]
+    assert three["vehicle.standoff_m"] == 40.0
+    assert three["faults.dvl_outlier_sigma"] == 3.0          # the case's own fault size wins
+    for _, spec in planned:
+        validate_spec(normalise_spec(spec))
+
+
+def _fault_row(case, seed, rms, warnings="", status="ok"):
+    return {"case": case, "seed": seed, "rms_warp_m": rms, "warnings": warnings, "status": status,
+            "error": "" if status == "ok" else "EstimatorError: no loop-closure pairs found"}
+
+
+def test_flag_table_counts_refusals_flags_and_the_worst_unflagged_ratio_per_seed():
+    rows = [_fault_row("rpreset_clean", s, 1.0 + s) for s in range(3)]
+    rows += [_fault_row("rpreset_abort", 0, 0.0, status="error"),
+             _fault_row("rpreset_abort", 1, 90.0, "the map ... do not trust this map"),
+             _fault_row("rpreset_abort", 2, 6.0)]                       # unflagged: 6 / 3 = 2.0
+    text = faults_study.summary_markdown(rows, range(3), ())
+    line = next(ln for ln in text.splitlines() if ln.startswith("| rpreset_abort | 1 |"))
+    assert line == "| rpreset_abort | 1 | 1 | 1 | 2.00 |"
+    assert "rpreset_outliers_3sigma" not in text                 # cases not run are left out
