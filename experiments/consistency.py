@@ -47,6 +47,7 @@ from estimator.commandline import (
     run,
 )
 from estimator.errors import EstimatorError
+from experiments.study_options import add_run_options, check_workers
 from icesim.scenario import ScenarioError
 
 log = logging.getLogger(__name__)
@@ -185,16 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="override a scenario key of every run, value as TOML (repeatable)")
     parser.add_argument("--fit", dest="fit_set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a FitConfig field of every run, value as TOML (repeatable)")
-    parser.add_argument("--workers", type=int, default=None, metavar="N",
-                        help="Dask LocalCluster worker processes (default: one per core; 0 = in this "
-                        "process)")
-    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                        help="run on a running Dask scheduler instead of a LocalCluster")
     parser.add_argument("--out", type=Path, default=Path("consistency"), metavar="DIR",
                         help="folder of the run files and summary.md (default consistency/)")
-    parser.add_argument("--resume", action="store_true", help="skip the runs whose file exists in --out")
-    parser.add_argument("--summarize", action="store_true",
-                        help="run nothing: rebuild the summary from the run files in --out")
+    add_run_options(parser, "run nothing: rebuild the summary from the run files in --out")
     add_standard_options(parser, progress=True)
     return parser
 
@@ -203,8 +197,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args)
     out = check_output_dir(args.out)
-    if args.workers is not None and args.workers < 0:
-        raise UsageError(f"--workers {args.workers}: must be >= 0 (0 = run in this process)")
+    check_workers(args.workers)
     if args.summarize:
         if not out.is_dir():
             raise UsageError(f"--out {str(out)!r}: no such folder to summarize")

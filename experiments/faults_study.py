@@ -44,6 +44,7 @@ from estimator.commandline import (
     run,
 )
 from estimator.errors import EstimatorError
+from experiments.study_options import add_run_options, check_workers
 from icesim.scenario import ScenarioError
 
 log = logging.getLogger(__name__)
@@ -333,20 +334,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help="seeds of every case, e.g. 0-19 or 0,3,7 (default 0-19)")
     parser.add_argument("--nees-seeds", default="0-49", metavar="SEEDS",
                         help=f"more seeds for the NEES case `{NEES_CASE}` (default 0-49)")
-    parser.add_argument("--workers", type=int, default=None, metavar="N",
-                        help="Dask LocalCluster worker processes (default: one per core; 0 = in this "
-                        "process)")
-    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                        help="run on a running Dask scheduler instead of a LocalCluster")
     parser.add_argument("--out", type=Path, default=Path("faults-study"), metavar="DIR",
                         help="folder of the run files and summary.md (default faults-study/)")
-    parser.add_argument("--resume", action="store_true", help="skip the runs whose file exists in --out")
     parser.add_argument("--cases", nargs="+", choices=list(CASES), help="run only these cases")
     parser.add_argument("--set", dest="scenario_set", action="append", default=[], metavar="KEY=VALUE",
                         help="set a scenario key in every case, value as TOML (repeatable): a scenario "
                         "of your own making around paper")
-    parser.add_argument("--summarize", action="store_true",
-                        help="run nothing: rebuild the summary from the run files in --out")
+    add_run_options(parser, "run nothing: rebuild the summary from the run files in --out")
     add_standard_options(parser, progress=True)
     return parser
 
@@ -357,8 +351,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = check_output_dir(args.out)
     seeds = parse_seeds(args.seeds, "--seeds")
     nees_seeds = parse_seeds(args.nees_seeds, "--nees-seeds")
-    if args.workers is not None and args.workers < 0:
-        raise UsageError(f"--workers {args.workers}: must be >= 0 (0 = run in this process)")
+    check_workers(args.workers)
     if args.summarize:
         if not out.is_dir():
             raise UsageError(f"--out {str(out)!r}: no such folder to summarize")

@@ -56,6 +56,7 @@ from estimator.commandline import (
 )
 from estimator.errors import EstimatorError
 from experiments.realism_axes import AXES, Axis, PlannedPoint, plan
+from experiments.study_options import add_run_options, check_workers
 from icesim.scenario import ScenarioError
 
 log = logging.getLogger(__name__)
@@ -226,11 +227,6 @@ def build_parser() -> argparse.ArgumentParser:
                         "does not have is left out and named in the findings)")
     parser.add_argument("--axes", nargs="+", choices=[a.name for a in AXES], metavar="AXIS",
                         help="run only these axes (default: all)")
-    parser.add_argument("--workers", type=int, default=None, metavar="N",
-                        help="Dask LocalCluster worker processes (default: one per core; 0 = in this "
-                        "process)")
-    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                        help="run on a running Dask scheduler instead of a LocalCluster")
     parser.add_argument("--no-maps", action="store_true",
                         help="no 3-D map metrics: the multibeam axes (sound speed, ray bending, beam timing) "
                         "run only for methods that fit on ICP pairs, read on rms_warp_m (much faster)")
@@ -240,9 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--floor-ratio", type=float, default=1.2, metavar="X",
                         help="with --floor: name the points where a method's median exceeds X × its floor "
                         "(default 1.2)")
-    parser.add_argument("--resume", action="store_true", help="skip the runs whose file exists in --out")
-    parser.add_argument("--summarize", action="store_true",
-                        help="run nothing: rebuild tables, figures and findings from the run files")
+    add_run_options(parser, "run nothing: rebuild tables, figures and findings from the run files")
     add_standard_options(parser, progress=True)
     return parser
 
@@ -252,8 +246,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_logging(args)
     out = check_output_dir(args.out)
     seeds = parse_seeds(args.seeds or ("0" if args.quick else "0-4"), "--seeds")
-    if args.workers is not None and args.workers < 0:
-        raise UsageError(f"--workers {args.workers}: must be >= 0 (0 = run in this process)")
+    check_workers(args.workers)
     from icesim.scenario import load
 
     base = args.base or (QUICK_BASE if args.quick else default_base())

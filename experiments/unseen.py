@@ -50,6 +50,7 @@ from estimator.commandline import (
 )
 from estimator.errors import EstimatorError
 from experiments import study_runs
+from experiments.study_options import add_run_options, check_workers
 from experiments.sweep_grid import Grid, GridError, Study, load_grid
 from icesim.scenario import ScenarioError
 
@@ -247,14 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="fit on the survey's place-recognition pairs (faults.loop_closures, "
                         "pairs.source = survey) instead of each method's pairs from the data")
     parser.add_argument("--strict", action="store_true", help="exit 1 when some method fails some family")
-    parser.add_argument("--workers", type=int, default=None, metavar="N",
-                        help="Dask LocalCluster worker processes (default: one per core; 0 = in this "
-                        "process)")
-    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                        help="run on a running Dask scheduler instead of a LocalCluster")
-    parser.add_argument("--resume", action="store_true", help="skip the runs whose file exists in --out")
-    parser.add_argument("--summarize", action="store_true",
-                        help="run nothing: rebuild the acceptance table from the run files")
+    add_run_options(parser, "run nothing: rebuild the acceptance table from the run files")
     add_standard_options(parser, progress=True)
     return parser
 
@@ -302,8 +296,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(args)
     out = check_output_dir(args.out)
-    if args.workers is not None and args.workers < 0:
-        raise UsageError(f"--workers {args.workers}: must be >= 0 (0 = run in this process)")
+    check_workers(args.workers)
     plan = plan_from_args(args)
     thresholds = Thresholds(args.max_floor_ratio, args.max_reference_ratio)
     if args.summarize:
