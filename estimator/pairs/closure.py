@@ -98,11 +98,11 @@ def closure_objective(obs: Observations, config: FitConfig, rate: float,
 
 
 # ---- the heading that closes the track -----------------------------------------------------------
-def constant_rate_from_track(obs: Observations, config: FitConfig) -> float:
-    """The constant heading rate (rad/s) that best closes the DVL-only track: the closure objective
-    (:func:`closure_value`) on a grid of rates over ±pairs.rate_bound_rad_s, then a bounded 1-D
-    search between the best grid rate's neighbours. The grid's tracks are built and measured
-    together (:func:`closure_values`), with the very values one KD-tree per rate would give."""
+def rate_grid_search(obs: Observations, config: FitConfig):
+    """What a search for the rate closing the DVL-only track starts from: the decimated tracks'
+    builder (rates → tracks), the early and late passes' indices into them, and the grid of rates
+    over ±pairs.rate_bound_rad_s, fine enough that neighbouring rates differ by ≤ 10 mrad of heading
+    at the end. Raises EstimatorError when the track cannot hold an early and a late pass."""
     tracks, idx = decimated_tracks_fn(obs)
     frac = arc_fraction(obs, obs.t_ping_s[idx])
     early = np.flatnonzero(frac <= config.pairs.early_fraction)
@@ -112,9 +112,17 @@ def constant_rate_from_track(obs: Observations, config: FitConfig) -> float:
                              "early and a late pass")
     bound = config.pairs.rate_bound_rad_s
     duration = float(obs.t_ping_s[-1] - obs.t_ping_s[0])
-    # a grid fine enough that neighbouring rates differ by <= 10 mrad of heading at the end
     n_grid = max(config.pairs.rate_grid, int(np.ceil(2 * bound * duration / 1e-2)) + 1)
-    grid = np.linspace(-bound, bound, n_grid)
+    return tracks, early, late, np.linspace(-bound, bound, n_grid)
+
+
+def constant_rate_from_track(obs: Observations, config: FitConfig) -> float:
+    """The constant heading rate (rad/s) that best closes the DVL-only track: the closure objective
+    (:func:`closure_value`) on a grid of rates over ±pairs.rate_bound_rad_s, then a bounded 1-D
+    search between the best grid rate's neighbours. The grid's tracks are built and measured
+    together (:func:`closure_values`), with the very values one KD-tree per rate would give."""
+    tracks, early, late, grid = rate_grid_search(obs, config)
+    n_grid = grid.size
     cap = config.pairs.cap_m
 
     def objectives(rates: np.ndarray, chunk: int = 64) -> np.ndarray:

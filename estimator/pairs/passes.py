@@ -38,9 +38,9 @@ from scipy.spatial import KDTree
 
 from estimator.eq10 import segment_integrator
 from estimator.errors import EstimatorError
-from estimator.pairs.closure import closure_values, project_onto_track, quadratic_track
+from estimator.pairs.closure import closure_values, project_onto_track, quadratic_track, rate_grid_search
 from estimator.pairs.register import repair_pairs
-from estimator.pairs.tracks import arc_fraction, constant_rate_track, decimated_tracks_fn
+from estimator.pairs.tracks import constant_rate_track
 from estimator.pairs.types import LoopPairs, PairReport
 
 if TYPE_CHECKING:
@@ -103,17 +103,8 @@ def rate_closing_passes(obs: Observations, config: FitConfig, candidates: int = 
     (the same grid, fine enough for 10 mrad at the end) gives the ``candidates`` deepest local
     minima, and each is refined by a bounded 1-D search of :func:`passes_objective`, which sees every
     pass, between its grid neighbours; the best wins."""
-    tracks, idx = decimated_tracks_fn(obs)
-    frac = arc_fraction(obs, obs.t_ping_s[idx])
-    early = np.flatnonzero(frac <= config.pairs.early_fraction)
-    late = np.flatnonzero(frac >= 1 - config.pairs.late_fraction)
-    if early.size < 2 or late.size < 1:
-        raise EstimatorError("no loop-closure pairs found: the DVL track is too short to hold an "
-                             "early and a late pass")
-    bound, cap = config.pairs.rate_bound_rad_s, config.pairs.cap_m
-    duration = float(obs.t_ping_s[-1] - obs.t_ping_s[0])
-    n_grid = max(config.pairs.rate_grid, int(np.ceil(2 * bound * duration / 1e-2)) + 1)
-    grid = np.linspace(-bound, bound, n_grid)
+    tracks, early, late, grid = rate_grid_search(obs, config)
+    cap = config.pairs.cap_m
     values = np.concatenate([closure_values(tracks(grid[i:i + 64]), early, late, cap)
                              for i in range(0, grid.size, 64)])
     padded = np.concatenate([[np.inf], values, [np.inf]])
