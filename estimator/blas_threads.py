@@ -15,12 +15,17 @@ from contextlib import AbstractContextManager
 _CONTROLLER = None
 
 
-def single_blas_thread() -> AbstractContextManager:
-    """Context manager: BLAS restricted to one thread inside, restored on exit."""
+def controller():
+    """The process's ``threadpoolctl.ThreadpoolController``, built on first use."""
     global _CONTROLLER
     if _CONTROLLER is None:
         import scipy.linalg  # noqa: F401 - load SciPy's BLAS too, so the controller sees it
         from threadpoolctl import ThreadpoolController
 
         _CONTROLLER = ThreadpoolController()
-    return _CONTROLLER.limit(limits=1, user_api="blas")
+    return _CONTROLLER
+
+
+def single_blas_thread() -> AbstractContextManager:
+    """Context manager: BLAS restricted to one thread inside, restored on exit."""
+    return controller().limit(limits=1, user_api="blas")

@@ -15,24 +15,25 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
-from estimator import auto, calibration, dvl_screen, inner, robust_inputs, uncertainty
+from estimator import auto, calibration, fit_memo, inner, robust_inputs, uncertainty
 from estimator.blas_threads import single_blas_thread
 from estimator.config import FitConfig, method_preset
 from estimator.errors import EstimatorError
 from estimator.estimate import Estimate
 from estimator.frames import rotate
 from estimator.io import Survey
-from estimator.observations import Observations, build_observations
+from estimator.observations import Observations
 from estimator.outer import HeadingSearch, outer_search
 from estimator.pairs import passes as several_loops
 from estimator.pairs.closure import closure_objective
-from estimator.pairs.sources import find_pairs
 from estimator.pairs.tracks import sounding_track
 from estimator.pairs.types import LoopPairs, PairSource, SourceReport
+from estimator.preload import preload
 from estimator.splines import SplineBasis
 from estimator.weights import RowWeights, residual_correlation_s, row_weights, stated_noise_model
+
+preload()   # numba's kernels, scipy.signal, the BLAS controller: paid here, not by the first fit
 
 
 def resolve_config(config: str | FitConfig) -> FitConfig:
@@ -77,35 +78,21 @@ def prepare(survey: Survey, config: FitConfig, pairs=None, pair_source: PairSour
     ``dvl_correlation_s``: the DVL noise's correlation time (s) that ``weights.correlated_noise``
     inflates by, estimated from an earlier fit's residuals (None: no inflation; see :func:`_fit`)."""
     config = resolve_pair_source(config, survey, pairs)
-    obs = build_observations(survey, config.sounding_interval_s,
-                             dvl_screen.ScreenConfig() if config.screening.dvl else None)
-    t1, tn = float(obs.t_s[0]), float(obs.t_s[-1])
-    pos_basis = SplineBasis(t1, tn, config.position_degree, config.position_elements, name="position spline")
-    psi_basis = SplineBasis(t1, tn, config.heading_degree, config.heading_elements, name="heading spline")
-    pos_basis.check_coverage(obs.t_s)
-    psi_basis.check_coverage(obs.t_s)
-    warnings: list[str] = []
-    loop: LoopPairs | None
-    report: SourceReport | None
-    try:
-        loop, report = find_pairs(survey, obs, config, pairs, pair_source)
-    except EstimatorError as exc:
-        if "A4" in config.objectives:
-            raise
-        loop, report = None, None
-        warnings.append(f"no loop closure ({exc}); heading search starts from zeros")
+    shared = fit_memo.shared_parts(survey, config, pairs, pair_source)   # steps 1-3, once per fit
+    obs, pos_basis, psi_basis, loop = shared.obs, shared.pos_basis, shared.psi_basis, shared.loop
+    warnings = list(shared.warnings)
     from_track = loop is not None and loop.source.startswith("track")
     weights = row_weights(config, survey, obs, pairs_from_track=from_track,
                           dvl_correlation_s=dvl_correlation_s)
     warnings.extend(weights.warnings)
     problem = inner.InnerProblem(
         pos_ned_m=obs.pos_ned_m[:, :2], vel_ned_m_s=obs.vel_ned_m_s[:, :2],
-        basis=pos_basis.values(obs.t_s), dbasis=sp.csr_array(pos_basis.derivative(obs.t_s)),
+        basis=shared.basis, dbasis=shared.dbasis,
         objectives=config.objectives, w1=weights.w1, w2=weights.w2, w3=weights.w3, w4=weights.w4,
         w5=weights.w5, **_pair_rows(loop, weights))
-    search = HeadingSearch(obs=obs, problem=problem, basis=psi_basis, eq10=config.eq10)
+    search = fit_memo.heading_search(shared, problem, config.eq10)
     return Prepared(obs=obs, pos_basis=pos_basis, psi_basis=psi_basis, loop=loop, weights=weights,
-                    problem=problem, search=search, warnings=tuple(warnings), pair_report=report)
+                    problem=problem, search=search, warnings=tuple(warnings), pair_report=shared.report)
 
 
 def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, heading=None,
@@ -121,7 +108,7 @@ def fit(survey: Survey, config: str | FitConfig = "paper", *, pairs=None, headin
     is the inner solution (Eq. 17) under that heading, interpolated linearly to the DVL pings.
     Raises :class:`EstimatorError` on bad input; never returns a non-finite map.
     """
-    with single_blas_thread():
+    with single_blas_thread(), fit_memo.fit_scope():   # fit_memo: what the passes share, built once
         inputs = robust_inputs.prepare_survey(survey, resolve_config(config))   # config.robust
         est, report = _fit(inputs.survey, config, pairs, heading, pair_source)
     # the Estimate's times are on the survey's clock: it carries the survey's epoch

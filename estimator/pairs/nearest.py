@@ -98,6 +98,12 @@ def nearest_capped(tracks: np.ndarray, early: np.ndarray, query: np.ndarray, cap
                                  float(cap), h, int(cells) + 1)
 
 
+def preload() -> None:
+    """Load the compiled kernel of :func:`nearest_capped` from numba's cache (:mod:`estimator.preload`)."""
+    _nearest_capped_cells(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1, dtype=np.int64),
+                          np.ones(1, dtype=np.int64), 1.0, 1.0, 16)
+
+
 def nearest_capped_blocks(tracks: np.ndarray, early: np.ndarray, query: np.ndarray, cap: float,
                            size: int = 16, batch: int = 2048) -> np.ndarray:
     """:func:`nearest_capped` in NumPy (the oracle of the compiled path, and its fallback).

@@ -1,0 +1,37 @@
+"""What the first fit of a process would otherwise pay for inside it, paid at ``import estimator.fit``.
+
+A fit in a fresh process cost three times a warm one (0.32 s against 0.105 s for ``paper`` at
+n ≈ 1 250). numba builds its compiler's type registries on the first call of any compiled kernel
+(≈ 0.15 s idle, whatever the kernel) and then reads each kernel from its on-disk cache (a few ms
+each); ``scipy.signal`` (the Savitzky–Golay smoother of
+:func:`estimator.uncertainty.dvl_noise_correlation_s`) is imported on first use; and the BLAS
+thread controller scans the loaded libraries once. :func:`preload` does all of it where the
+estimator's solvers are imported anyway, so the first fit runs as the second does, while an
+``import estimator`` that fits nothing (``--help``, reading a survey) still loads no numba.
+
+The kernels are reached through the calls the fit makes, on tiny arrays of the layouts it passes
+(a banded factor in LAPACK's Fortran order, C-ordered right-hand sides and tracks), so numba reads
+the very specialisations the fit uses from its cache and builds no other.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from estimator import banded, blas_threads, eq10_compiled
+from estimator.pairs import nearest
+
+
+def preload() -> None:
+    """Load the fit's compiled kernels from numba's cache, ``scipy.signal`` and the BLAS controller."""
+    import scipy.signal  # noqa: F401 - savgol_filter, imported by the first fit otherwise
+
+    lower = np.asfortranarray(np.ones((2, 3)))     # (u + 1, m) as cholesky_banded returns it
+    for solve in (banded.forward, banded.backward):
+        solve(lower, np.ones(3))
+        solve(lower, np.ones((3, 2)))
+    rows, ones = np.ones((1, 2)), np.ones(2)
+    eq10_compiled.trapezoid_tracks(rows, rows, np.ones(1), ones, ones, ones, ones, np.ones(1),
+                                   np.empty((2, 1, 2)))
+    nearest.preload()
+    blas_threads.controller()
