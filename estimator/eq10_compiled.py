@@ -9,26 +9,32 @@ bit for bit: ``tests/test_loop_closure_fast.py`` keeps that form as the oracle).
 
 from __future__ import annotations
 
+import math
+
 import numba
 
 
 @numba.njit(cache=True, nogil=True)
-def trapezoid_tracks(c, s, rates, gx, gy, wx, wy, half_dt, out):  # pragma: no cover - compiled
+def trapezoid_tracks(tau, rates, gx, gy, wx, wy, half_dt, out):  # pragma: no cover - compiled
     """Fill ``out`` (2, g, m) with the ice-relative sounding tracks (x, y), m, under the constant
     rates ``rates`` (g,), rad/s: per rate (row) and ping k, the trapezoid sum of Eq. 10's corrected
-    integrand plus the lever arm R_bI R_Iv r. ``c, s`` (g, m): cos, sin of −ω τ_k; ``gx, gy``
-    (m,): R_Iv r, m; ``wx, wy`` (m,): R_Iv (−u), m/s; ``half_dt`` (m − 1,): half the ping intervals, s.
+    integrand plus the lever arm R_bI R_Iv r. ``tau`` (m,): the ping times since the first, s;
+    ``gx, gy`` (m,): R_Iv r, m; ``wx, wy`` (m,): R_Iv (−u), m/s; ``half_dt`` (m − 1,): half the ping
+    intervals, s. cos and sin of −ω τ_k = (−ω) τ_k are the C library's, as NumPy's are (one call of
+    each per sample, without the (g, m) temporaries: ≈ 40 % of the grid search's time).
     """
     # per rate ω (row) and sample k: R_bI R_Iv r = (c gx − s gy, s gx + c gy); Eq. 10's integrand
     # under ψ = ω τ, R_bI R_Iv (−u) + ω J R_bI R_Iv r (estimator.eq10.integrand); its trapezoid sums
     # ½ (q_k + q_{k−1}) Δτ, accumulated in order (halving a normal float is exact: the ½ goes with
     # Δτ), plus the lever
-    for g in range(c.shape[0]):
+    for g in range(rates.shape[0]):
         rate = rates[g]
+        neg_rate = -rate
         sum_x = sum_y = 0.0
         prev_x = prev_y = 0.0
-        for k in range(c.shape[1]):
-            ck, sk = c[g, k], s[g, k]
+        for k in range(tau.shape[0]):
+            angle = neg_rate * tau[k]
+            ck, sk = math.cos(angle), math.sin(angle)
             rgx = ck * gx[k] - sk * gy[k]
             rgy = sk * gx[k] + ck * gy[k]
             qx = (ck * wx[k] - sk * wy[k]) - rate * rgy

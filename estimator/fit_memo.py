@@ -65,6 +65,18 @@ def memoised(key: Hashable, build: Callable[[], Any], *alive: object) -> Any:
     return memo[key][0]
 
 
+def memoised_last(slot: str, key: Hashable, build: Callable[[], Any], *alive: object) -> Any:
+    """:func:`memoised` keeping only the latest ``key`` of ``slot``: for what is large and, once
+    another key is asked for, not asked for again (the candidates of ``auto`` do not come back)."""
+    memo = getattr(_LOCAL, "memo", None)
+    if memo is None:
+        return build()
+    held = memo.get(slot)
+    if held is None or held[0] != key:
+        memo[slot] = held = (key, build(), alive)
+    return held[1]
+
+
 def active() -> bool:
     """Whether a fit's memo is open on this thread."""
     return getattr(_LOCAL, "memo", None) is not None
@@ -117,10 +129,11 @@ def shared_parts(survey: Survey, config: FitConfig, pairs, pair_source: PairSour
 def heading_search(shared: SharedParts, problem, eq10: str) -> HeadingSearch:
     """The heading search (Eq. 18) over ``problem``; within one fit its ping-level operators (the
     heading basis at the pings, Eq. 10's integrator and Jacobian pattern) are the first pass's,
-    shared through :meth:`HeadingSearch.with_problem`."""
-    search = memoised(("search", id(shared.obs), id(shared.psi_basis), eq10),
-                      lambda: HeadingSearch(obs=shared.obs, problem=problem, basis=shared.psi_basis,
-                                            eq10=eq10), shared.obs, shared.psi_basis)
+    shared through :meth:`HeadingSearch.with_problem` (only the latest: (pings × heading basis)
+    arrays, and the candidates of ``auto`` each have their own heading basis)."""
+    search = memoised_last("search", (id(shared.obs), id(shared.psi_basis), eq10),
+                           lambda: HeadingSearch(obs=shared.obs, problem=problem, basis=shared.psi_basis,
+                                                 eq10=eq10), shared.obs, shared.psi_basis)
     return search if search.problem is problem else search.with_problem(problem)
 
 

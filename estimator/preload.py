@@ -30,8 +30,8 @@ def preload() -> None:
     for solve in (banded.forward, banded.backward):
         solve(lower, np.ones(3))
         solve(lower, np.ones((3, 2)))
-    rows, ones = np.ones((1, 2)), np.ones(2)
-    eq10_compiled.trapezoid_tracks(rows, rows, np.ones(1), ones, ones, ones, ones, np.ones(1),
+    ones = np.ones(2)
+    eq10_compiled.trapezoid_tracks(ones, np.ones(1), ones, ones, ones, ones, np.ones(1),
                                    np.empty((2, 1, 2)))
     nearest.preload()
     blas_threads.controller()

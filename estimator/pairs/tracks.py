@@ -110,10 +110,9 @@ def decimated_tracks_fn(obs: Observations, max_samples: int = 1500
     def tracks(rates: np.ndarray) -> np.ndarray:
         rates = np.asarray(rates, dtype=np.float64).reshape(-1, 1)
         out = np.empty((2, rates.shape[0], tau.size))
-        # R(−ψ) under ψ = ω τ, with −(ω τ) = (−ω) τ exactly; the cosines and sines in NumPy, the
-        # rest compiled (trapezoid_tracks), operation for operation as NumPy would take it
-        neg_psi = -rates * tau
-        trapezoid_tracks(np.cos(neg_psi), np.sin(neg_psi), rates[:, 0], gx, gy, wx, wy, half_dt, out)
+        # R(−ψ) under ψ = ω τ, with −(ω τ) = (−ω) τ exactly; compiled (trapezoid_tracks), operation
+        # for operation as NumPy would take it, the cosines and sines included
+        trapezoid_tracks(tau, rates[:, 0], gx, gy, wx, wy, half_dt, out)
         return out
 
     return tracks, idx

@@ -64,7 +64,11 @@ class PairReport:
 
 class PairSource(Protocol):
     """A pair source: loop-closure pairs over the soundings of ``obs`` (selected from ``survey``)
-    under ``config``; ``given`` is the caller's (p, 3) pairs (``fit(..., pairs=)``) or None."""
+    under ``config``; ``given`` is the caller's (p, 3) pairs (``fit(..., pairs=)``) or None.
+
+    Within one fit the pairs are found once and shared by its passes (:mod:`estimator.fit_memo`),
+    which differ only in the rows' σ's, the covariance options and the spline sizes: a source's
+    pairs must not depend on those."""
 
     def __call__(self, survey: Survey, obs: Observations, config: FitConfig,
                  given: np.ndarray | None) -> tuple[LoopPairs, SourceReport]:
