@@ -20,8 +20,9 @@ def trapezoid_tracks(tau, rates, gx, gy, wx, wy, half_dt, out):  # pragma: no co
     rates ``rates`` (g,), rad/s: per rate (row) and ping k, the trapezoid sum of Eq. 10's corrected
     integrand plus the lever arm R_bI R_Iv r. ``tau`` (m,): the ping times since the first, s;
     ``gx, gy`` (m,): R_Iv r, m; ``wx, wy`` (m,): R_Iv (−u), m/s; ``half_dt`` (m − 1,): half the ping
-    intervals, s. cos and sin of −ω τ_k = (−ω) τ_k are the C library's, as NumPy's are (one call of
-    each per sample, without the (g, m) temporaries: ≈ 40 % of the grid search's time).
+    intervals, s. cos and sin of −ω τ_k = (−ω) τ_k are computed here, by the C library as NumPy's
+    are (the same values), without the (g, m) arrays of them: 64 rates × 1 389 samples in 0.55 of
+    the time of NumPy's cos and sin plus this loop (1.4 against 2.5 ms, on the loaded 2-core machine).
     """
     # per rate ω (row) and sample k: R_bI R_Iv r = (c gx − s gy, s gx + c gy); Eq. 10's integrand
     # under ψ = ω τ, R_bI R_Iv (−u) + ω J R_bI R_Iv r (estimator.eq10.integrand); its trapezoid sums

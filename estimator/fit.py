@@ -76,7 +76,9 @@ def prepare(survey: Survey, config: FitConfig, pairs=None, pair_source: PairSour
 
     ``pair_source`` replaces the source ``config.pairs.source`` names (given ``pairs`` win).
     ``dvl_correlation_s``: the DVL noise's correlation time (s) that ``weights.correlated_noise``
-    inflates by, estimated from an earlier fit's residuals (None: no inflation; see :func:`_fit`)."""
+    inflates by, estimated from an earlier fit's residuals (None: no inflation; see :func:`_fit`).
+    Within one :func:`fit` steps 1–3 (observations, bases, pairs) and the search's ping-level
+    operators are built by the first pass and shared by the later ones (:mod:`estimator.fit_memo`)."""
     config = resolve_pair_source(config, survey, pairs)
     shared = fit_memo.shared_parts(survey, config, pairs, pair_source)   # steps 1-3, once per fit
     obs, pos_basis, psi_basis, loop = shared.obs, shared.pos_basis, shared.psi_basis, shared.loop
