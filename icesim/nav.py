@@ -66,6 +66,7 @@ from scipy.signal import cont2discrete, dlsim, lfilter
 
 from estimator.frames import wrap_rad
 from estimator.io import NavRecord
+from icesim import compiled
 from icesim.ins_grades import G_M_S2, InsGrade, grade
 from icesim.sections import Nav
 
@@ -240,11 +241,27 @@ def draw_grade_error(t_s: np.ndarray, vel_ned_m_s: np.ndarray, grade: InsGrade, 
         u = np.column_stack([aid[:, axis], np.full(n, b_a[axis]),
                              grade.arw_rad_rt_s / math.sqrt(dt) * arw[:, axis]])
         x0 = np.array([0.0, b_a[axis] / G_M_S2, grade.gyro_bias_rad_s * eps_h[axis]])
-        _, _, x = dlsim(sys_d, u, x0=x0)
+        x = lti_states(sys_d, u, x0)
         vel[:, axis], tilt[:, axis] = x[:, 0], x[:, 1]
     pos = np.zeros((n, 3))
     pos[1:] = np.cumsum(0.5 * (vel[1:] + vel[:-1]) * np.diff(t_s)[:, None], axis=0)
     return NavError(vel, pos, heading_err_rad=dpsi, tilt_err_rad=tilt)
+
+
+_LTI_CHECK = 64  # steps checked against scipy's dlsim
+
+
+def lti_states(sys_d: tuple, u: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    """The states (n, 3) of ``scipy.signal.dlsim(sys_d, u, x0=x0)`` (``sys_d`` = (A, B, C, D, dt)),
+    through the compiled recursion (:func:`icesim.compiled.lti_states`, ~1 ms against dlsim's
+    Python loop of 0.3 s per axis at 12 500 steps), bit for bit: checked against dlsim on the
+    first steps (a BLAS that rounds otherwise falls back to dlsim)."""
+    a, b = np.ascontiguousarray(sys_d[0], dtype=float), np.ascontiguousarray(sys_d[1], dtype=float)
+    x = compiled.lti_states(a, b, np.ascontiguousarray(u, dtype=float), np.asarray(x0, dtype=float))
+    _, _, head = dlsim(sys_d, u[:_LTI_CHECK], x0=x0)
+    if not np.array_equal(head, x[:_LTI_CHECK]):
+        _, _, x = dlsim(sys_d, u, x0=x0)
+    return x
 
 
 def gauss_markov(xi: np.ndarray, xi0: np.ndarray, dt_s: float, tau_s: float, order: int) -> np.ndarray:

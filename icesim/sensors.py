@@ -35,6 +35,7 @@ import trimesh
 
 from estimator.frames import j_times, rot_z
 from estimator.io import DvlRecord, MultibeamRecord
+from icesim import compiled
 from icesim.keel_slices import KeelSlicer
 from icesim.mission import MissionPath
 from icesim.motion import IcebergMotion
@@ -64,21 +65,45 @@ def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def cast_rays_2d(origin: np.ndarray, direction: np.ndarray, seg: np.ndarray,
-                 chunk: int = 256) -> np.ndarray:
+                 chunk: int = 256, reach: float | None = None) -> np.ndarray:
     """Nearest positive distance along unit rays (M, 2) from ``origin`` (M, 2) to segments
-    (S, 2, 2); inf where a ray hits nothing."""
+    (S, 2, 2); inf where a ray hits nothing.
+
+    ``reach`` (m) prunes: each chunk of rays is cast against the segments whose box meets the
+    chunk's origins' box grown by ``reach`` only (a hit within ``reach`` lies in both boxes), and a
+    ray that finds nothing that near is cast again against them all. The distances are those of
+    the full cast, bit for bit (the same operations on the same numbers; a minimum does not
+    depend on what else it is taken over). The DVL's 12 500 pings: ~40 × fewer pairs."""
     a, e = seg[:, 0], seg[:, 1] - seg[:, 0]
     out = np.full(origin.shape[0], np.inf)
+    if reach is not None:
+        s_lo, s_hi = np.minimum(seg[:, 0], seg[:, 1]), np.maximum(seg[:, 0], seg[:, 1])
     for lo in range(0, origin.shape[0], chunk):
-        o, d = origin[lo:lo + chunk, None, :], direction[lo:lo + chunk, None, :]
-        rel = a[None] - o
-        den = cross2(d, e[None])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rho = cross2(rel, e[None]) / den
-            tt = cross2(rel, d) / den
-        ok = (den != 0) & (rho > 0) & (tt >= 0) & (tt <= 1)
-        out[lo:lo + chunk] = np.where(ok, rho, np.inf).min(axis=1)
+        o, d = origin[lo:lo + chunk], direction[lo:lo + chunk]
+        if reach is None:
+            out[lo:lo + chunk] = _cast_chunk(o, d, a, e)
+            continue
+        near = np.all((s_hi >= o.min(axis=0) - reach) & (s_lo <= o.max(axis=0) + reach), axis=1)
+        out[lo:lo + chunk] = _cast_chunk(o, d, a[near], e[near])
+    if reach is not None:
+        far = np.flatnonzero(~(out <= reach))
+        if far.size:
+            out[far] = cast_rays_2d(origin[far], direction[far], seg, chunk)
     return out
+
+
+def _cast_chunk(o: np.ndarray, d: np.ndarray, a: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """:func:`cast_rays_2d` of rays ``o``, ``d`` (m, 2) against segments from ``a`` along ``e`` (S, 2)."""
+    if a.shape[0] == 0:
+        return np.full(o.shape[0], np.inf)
+    o, d = o[:, None, :], d[:, None, :]
+    rel = a[None] - o
+    den = cross2(d, e[None])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = cross2(rel, e[None]) / den
+        tt = cross2(rel, d) / den
+    ok = (den != 0) & (rho > 0) & (tt >= 0) & (tt <= 1)
+    return np.where(ok, rho, np.inf).min(axis=1)
 
 
 @dataclass(frozen=True)
@@ -126,7 +151,8 @@ def dvl_ranges(mesh: trimesh.Trimesh, mission: MissionPath, pos_b_m: np.ndarray,
     uses the one cut at its depth (as always); a varying depth the exact cut at every ping's depth
     (:class:`~icesim.keel_slices.KeelSlicer`; this is the one place to switch to another exact cut)."""
     if mission.constant_depth_m is not None:
-        return cast_rays_2d(pos_b_m[:, :2], d_b, cross_section_b_m(mesh, mission.constant_depth_m))
+        return cast_rays_2d(pos_b_m[:, :2], d_b, cross_section_b_m(mesh, mission.constant_depth_m),
+                            chunk=64, reach=max_range_m)
     return KeelSlicer.from_mesh(mesh).cast_rays(pos_b_m[:, :2], d_b, pos_b_m[:, 2], max_range_m)
 
 
@@ -173,6 +199,8 @@ class MultibeamResult:
 
 
 _EDGES = ((0, 1), (1, 2), (2, 0))
+_FAN_CHUNK = 16  # pings per face pre-filter
+_FAN_CHECK = 8  # pings checked against the NumPy route
 
 
 def _fan_segments(verts: np.ndarray, vxy: np.ndarray, faces: np.ndarray, q: np.ndarray,
@@ -234,6 +262,63 @@ def _beam_ranges(seg: np.ndarray, angles: np.ndarray, cos_a: np.ndarray, sin_a: 
     return out
 
 
+def _fan_setup(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The mesh's vertices (V, 3), their x–y (V, 2), faces (F, 3) and the faces' x–y boxes."""
+    verts = np.asarray(mesh.vertices, dtype=float)
+    vxy = np.ascontiguousarray(verts[:, :2])
+    faces = np.asarray(mesh.faces)
+    fx = vxy[faces]  # (F, 3, 2)
+    return verts, vxy, faces, fx.min(axis=1), fx.max(axis=1)
+
+
+def fan_ranges_numpy(mesh: trimesh.Trimesh, q: np.ndarray, yaw: np.ndarray, side: int, angles: np.ndarray,
+                     cos_a: np.ndarray, sin_a: np.ndarray, max_range_m: float) -> np.ndarray:
+    """The nearest hit (P, B) per ping (positions ``q`` (P, 3), yaw in b ``yaw`` (P,)) and beam of
+    the starboard-style fan (sorted ``angles``), inf for none; ``side`` +1 starboard, −1 port.
+    NumPy, one ping at a time: the oracle of :func:`fan_ranges`' compiled route."""
+    verts, vxy, faces, f_lo, f_hi = _fan_setup(mesh)
+    rng_m = np.full((q.shape[0], angles.size), np.inf)
+    # Faces are pre-filtered per chunk of pings: keep those whose horizontal bounding box meets
+    # the chunk's positions' bounding box grown by the maximum range (conservative).
+    for c0 in range(0, q.shape[0], _FAN_CHUNK):
+        qc = q[c0:c0 + _FAN_CHUNK, :2]
+        box_lo = qc.min(axis=0) - max_range_m
+        box_hi = qc.max(axis=0) + max_range_m
+        near = np.all((f_hi >= box_lo) & (f_lo <= box_hi), axis=1)
+        sub = faces[near]
+        for k in range(c0, min(c0 + _FAN_CHUNK, q.shape[0])):
+            fwd = np.array([np.cos(yaw[k]), np.sin(yaw[k])])
+            look = side * np.array([-fwd[1], fwd[0]])
+            seg = _fan_segments(verts, vxy, sub, q[k], fwd, look)
+            rng_m[k] = _beam_ranges(seg, angles, cos_a, sin_a)
+    return rng_m
+
+
+def _fan_ranges_compiled(mesh: trimesh.Trimesh, q: np.ndarray, yaw: np.ndarray, side: int,
+                         angles: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray,
+                         max_range_m: float) -> np.ndarray:
+    verts, _, faces, f_lo, f_hi = _fan_setup(mesh)
+    fwd = np.column_stack([np.cos(yaw), np.sin(yaw)])
+    look = side * np.column_stack([-fwd[:, 1], fwd[:, 0]])
+    ping, a, b = compiled.fan_segments(verts, np.ascontiguousarray(faces, dtype=np.int64), f_lo, f_hi,
+                                       np.ascontiguousarray(q, dtype=float), fwd, look,
+                                       float(max_range_m), _FAN_CHUNK)
+    pa, pb = np.arctan2(a[:, 1], a[:, 0]), np.arctan2(b[:, 1], b[:, 0])  # NumPy's arctan2, as the oracle's
+    return compiled.beam_ranges(ping, a, b, pa, pb, angles, cos_a, sin_a, q.shape[0])
+
+
+def fan_ranges(mesh: trimesh.Trimesh, q: np.ndarray, yaw: np.ndarray, side: int, angles: np.ndarray,
+               cos_a: np.ndarray, sin_a: np.ndarray, max_range_m: float) -> np.ndarray:
+    """As :func:`fan_ranges_numpy`, through the compiled kernels (:mod:`icesim.compiled`), bit for
+    bit: checked against the NumPy route on the first pings (a BLAS or CPU that rounds otherwise
+    falls back to the NumPy route). 5000 pings × 256 beams: ~0.3 s against ~5 s."""
+    args = (mesh, q, yaw, side, angles, cos_a, sin_a, max_range_m)
+    head = tuple(x[:_FAN_CHECK] if i in (1, 2) else x for i, x in enumerate(args))
+    if not np.array_equal(_fan_ranges_compiled(*head), fan_ranges_numpy(*head)):
+        return fan_ranges_numpy(*args)
+    return _fan_ranges_compiled(*args)
+
+
 def simulate_multibeam(cfg: Multibeam, mission: MissionPath, motion: IcebergMotion, mesh: trimesh.Trimesh,
                        rng: np.random.Generator, noise: bool) -> MultibeamResult:
     """Multibeam pings at ``cfg.rate_hz`` (see the module docstring)."""
@@ -245,27 +330,8 @@ def simulate_multibeam(cfg: Multibeam, mission: MissionPath, motion: IcebergMoti
     # port beam k is starboard-style beam n − 1 − k mirrored (module docstring)
     angles = np.linspace(-0.5 * cfg.fan_rad, 0.5 * cfg.fan_rad, cfg.n_beams)
     cos_a, sin_a = np.cos(angles), np.sin(angles)
-    verts = np.asarray(mesh.vertices, dtype=float)
-    vxy = np.ascontiguousarray(verts[:, :2])
-    faces = np.asarray(mesh.faces)
-    rng_m = np.full((t.size, angles.size), np.nan)
-    # Faces are pre-filtered per chunk of pings: keep those whose horizontal bounding box meets
-    # the chunk's positions' bounding box grown by the maximum range (conservative).
-    fx = vxy[faces]  # (F, 3, 2)
-    f_lo, f_hi = fx.min(axis=1), fx.max(axis=1)
-    chunk = 16
-    for c0 in range(0, t.size, chunk):
-        qc = q[c0:c0 + chunk, :2]
-        box_lo = qc.min(axis=0) - cfg.max_range_m
-        box_hi = qc.max(axis=0) + cfg.max_range_m
-        near = np.all((f_hi >= box_lo) & (f_lo <= box_hi), axis=1)
-        sub = faces[near]
-        for k in range(c0, min(c0 + chunk, t.size)):
-            fwd = np.array([np.cos(yaw[k]), np.sin(yaw[k])])
-            look = side * np.array([-fwd[1], fwd[0]])
-            seg = _fan_segments(verts, vxy, sub, q[k], fwd, look)
-            r = _beam_ranges(seg, angles, cos_a, sin_a)
-            rng_m[k] = np.where(r <= cfg.max_range_m, r, np.nan)
+    rng_m = fan_ranges(mesh, q, yaw, side, angles, cos_a, sin_a, cfg.max_range_m)
+    rng_m = np.where(rng_m <= cfg.max_range_m, rng_m, np.nan)
     if side < 0:
         rng_m = rng_m[:, ::-1]
         angles = np.pi - angles[::-1]
