@@ -12,12 +12,17 @@ the route it replaces, so a survey simulated through them is bit-identical to on
   ``fma(y, f₁, x f₀)``. The arctangent stays with NumPy (its SIMD arctan2 is not libm's), between
   the two kernels. Every other operation is elementwise IEEE arithmetic, which numba compiles
   without fast-math (nothing fused or reassociated).
+- :func:`mesh_ranges`: the 3-D Möller–Trumbore casts of :class:`icesim.ray_mesh.RayCaster` (its
+  NumPy route ``RayCaster.ranges_numpy``): the same candidate triangles per chunk, beam and length,
+  ``np.cross`` and the 3-term sums written out in NumPy's order ((x₀ + x₁) + x₂).
 - :func:`lti_states`: the states of a discrete linear system ``x_{k+1} = A x_k + B u_k``, as
-  ``scipy.signal.dlsim`` computes them (``np.dot`` per step, here BLAS's ``dgemv`` through numba).
+  ``scipy.signal.dlsim`` computes them (``np.dot`` per step: a 3 × 3 ``dgemv``, written out as the
+  fused multiply-adds OpenBLAS computes).
 
 A BLAS or CPU that rounds otherwise would break the identity silently, so the callers check each
 kernel against its oracle on the survey's own first steps and fall back to the oracle on any
-difference (:func:`icesim.sensors.simulate_multibeam`, :func:`icesim.nav.draw_grade_error`).
+difference (:func:`icesim.sensors.fan_ranges`, :meth:`icesim.ray_mesh.RayCaster.ranges`,
+:func:`icesim.nav.lti_states`).
 """
 
 from __future__ import annotations
@@ -164,11 +169,97 @@ def beam_ranges(ping, a, b, pa, pb, angles, cos_a, sin_a, n_ping):
 
 @numba.njit(cache=True, nogil=True)
 def lti_states(a, b, u, x0):
-    """States (n, m) of x_{k+1} = a x_k + b u_k from x_0 = ``x0``, inputs ``u`` (n, p): the
-    ``xout`` of ``scipy.signal.dlsim((a, b, c, d, dt), u, x0=x0)``, step by step as it computes it."""
+    """States (n, 3) of x_{k+1} = a x_k + b u_k from x_0 = ``x0``, ``a``, ``b`` (3, 3), inputs
+    ``u`` (n, 3): the ``xout`` of ``scipy.signal.dlsim((a, b, c, d, dt), u, x0=x0)``, step by step
+    as it computes it (``np.dot(a, x) + np.dot(b, u)``, each 3 × 3 product as OpenBLAS's ``dgemv``
+    rounds it: row r is fma(m_r2, v₂, fma(m_r0, v₀, m_r1 v₁)))."""
     n = u.shape[0]
-    x = np.empty((n, a.shape[0]))
+    x = np.empty((n, 3))
     x[0] = x0
     for i in range(n - 1):
-        x[i + 1] = np.dot(a, x[i]) + np.dot(b, u[i])
+        for r in range(3):
+            ax = _fma(a[r, 2], x[i, 2], _fma(a[r, 0], x[i, 0], a[r, 1] * x[i, 1]))
+            bu = _fma(b[r, 2], u[i, 2], _fma(b[r, 0], u[i, 0], b[r, 1] * u[i, 1]))
+            x[i + 1, r] = ax + bu
     return x
+
+
+@numba.njit(cache=True, nogil=True)
+def mesh_ranges(v0, e1, e2, lo, hi, grid_lo, cell, nx, ny, cell_faces, starts, origin, direction,
+                lengths, chunk):
+    """:meth:`icesim.ray_mesh.RayCaster.ranges` (its oracle, NumPy): the nearest Möller–Trumbore hit
+    (n, B) along ``direction`` (n, B, 3) from ``origin`` (n, 3), per chunk of pings and beam
+    against the triangles in the box of the rays still without a hit, for each of ``lengths``."""
+    n, n_beams = direction.shape[0], direction.shape[1]
+    n_face = v0.shape[0]
+    out = np.full((n, n_beams), np.inf)
+    stamp = np.full(n_face, -1, np.int64)
+    cand = np.empty(n_face, np.int64)
+    todo = np.empty(chunk, np.int64)
+    visit = 0
+    for c0 in range(0, n, chunk):
+        c1 = min(c0 + chunk, n)
+        for bm in range(n_beams):
+            m = 0
+            for k in range(c0, c1):
+                todo[m] = k
+                m += 1
+            for li in range(lengths.size):
+                if m == 0:
+                    break
+                length = lengths[li]
+                b_lo = np.full(3, np.inf)
+                b_hi = np.full(3, -np.inf)
+                for j in range(m):
+                    k = todo[j]
+                    for ax in range(3):
+                        end = origin[k, ax] + length * direction[k, bm, ax]
+                        b_lo[ax] = min(b_lo[ax], min(origin[k, ax], end))
+                        b_hi[ax] = max(b_hi[ax], max(origin[k, ax], end))
+                i0 = max(int(np.floor((b_lo[0] - grid_lo[0]) / cell)), 0)
+                j0 = max(int(np.floor((b_lo[1] - grid_lo[1]) / cell)), 0)
+                i1 = min(int(np.floor((b_hi[0] - grid_lo[0]) / cell)), nx - 1)
+                j1 = min(int(np.floor((b_hi[1] - grid_lo[1]) / cell)), ny - 1)
+                visit += 1
+                n_cand = 0
+                if i0 > i1:
+                    j1 = j0 - 1                                 # no cell: no candidate
+                for jj in range(j0, j1 + 1):
+                    for idx in range(starts[jj * nx + i0], starts[jj * nx + i1 + 1]):
+                        f = cell_faces[idx]
+                        if stamp[f] == visit:
+                            continue
+                        stamp[f] = visit
+                        if (hi[f, 0] >= b_lo[0] and hi[f, 1] >= b_lo[1] and hi[f, 2] >= b_lo[2]
+                                and lo[f, 0] <= b_hi[0] and lo[f, 1] <= b_hi[1] and lo[f, 2] <= b_hi[2]):
+                            cand[n_cand] = f
+                            n_cand += 1
+                m_next = 0
+                for j in range(m):
+                    k = todo[j]
+                    d0, d1, d2 = direction[k, bm, 0], direction[k, bm, 1], direction[k, bm, 2]
+                    best = np.inf
+                    for c in range(n_cand):
+                        f = cand[c]
+                        p0 = d1 * e2[f, 2] - d2 * e2[f, 1]          # d × e2 (np.cross)
+                        p1 = d2 * e2[f, 0] - d0 * e2[f, 2]
+                        p2 = d0 * e2[f, 1] - d1 * e2[f, 0]
+                        det = (e1[f, 0] * p0 + e1[f, 1] * p1) + e1[f, 2] * p2
+                        if det == 0:
+                            continue
+                        s0, s1, s2 = origin[k, 0] - v0[f, 0], origin[k, 1] - v0[f, 1], origin[k, 2] - v0[f, 2]
+                        q0 = s1 * e1[f, 2] - s2 * e1[f, 1]          # s × e1
+                        q1 = s2 * e1[f, 0] - s0 * e1[f, 2]
+                        q2 = s0 * e1[f, 1] - s1 * e1[f, 0]
+                        inv = 1.0 / det
+                        u = ((s0 * p0 + s1 * p1) + s2 * p2) * inv
+                        v = ((d0 * q0 + d1 * q1) + d2 * q2) * inv
+                        t = ((e2[f, 0] * q0 + e2[f, 1] * q1) + e2[f, 2] * q2) * inv
+                        if u >= 0 and v >= 0 and u + v <= 1 and t > 0 and t <= length and t < best:
+                            best = t
+                    out[k, bm] = best
+                    if not best < np.inf:
+                        todo[m_next] = k
+                        m_next += 1
+                m = m_next
+    return out

@@ -18,8 +18,18 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from icesim import compiled
+
 _CELL_M = 10.0
 """The smallest grid cell of :class:`RayCaster`'s index, m."""
+
+
+def _lengths(first_range_m: float, max_range_m: float) -> list[float]:
+    """The ray segments' lengths, doubling from ``first_range_m`` to ``max_range_m``."""
+    lengths = [min(first_range_m, max_range_m)]
+    while lengths[-1] < max_range_m:
+        lengths.append(min(2.0 * lengths[-1], max_range_m))
+    return lengths
 
 
 class RayCaster:
@@ -54,14 +64,33 @@ class RayCaster:
     def ranges(self, origin: np.ndarray, direction: np.ndarray, max_range_m: float,
                first_range_m: float = 25.0, chunk: int = 32) -> np.ndarray:
         """Nearest hit distance (n, B) along unit ``direction`` (n, B, 3) from ``origin`` (n, 3);
-        inf where no triangle lies within ``max_range_m``."""
+        inf where no triangle lies within ``max_range_m``. Compiled
+        (:func:`icesim.compiled.mesh_ranges`), bit for bit :meth:`ranges_numpy`: checked against it
+        on the first chunk of pings (a CPU that rounds otherwise falls back to it)."""
+        origin = np.ascontiguousarray(origin, dtype=float)
+        direction = np.ascontiguousarray(direction, dtype=float)
+        lengths = np.array(_lengths(first_range_m, max_range_m))
+
+        def compiled_route(o: np.ndarray, d: np.ndarray) -> np.ndarray:
+            return compiled.mesh_ranges(self.v0, self.e1, self.e2, self.lo, self.hi, self.grid_lo,
+                                        self.cell, self.nx, self.ny, self.cell_faces, self.starts, o, d,
+                                        lengths, chunk)
+
+        head = slice(0, chunk)
+        if not np.array_equal(compiled_route(origin[head], direction[head]),
+                              self.ranges_numpy(origin[head], direction[head], max_range_m, first_range_m,
+                                                chunk)):
+            return self.ranges_numpy(origin, direction, max_range_m, first_range_m, chunk)
+        return compiled_route(origin, direction)
+
+    def ranges_numpy(self, origin: np.ndarray, direction: np.ndarray, max_range_m: float,
+                     first_range_m: float = 25.0, chunk: int = 32) -> np.ndarray:
+        """:meth:`ranges` in NumPy (the compiled route's oracle)."""
         origin = np.asarray(origin, dtype=float)
         direction = np.asarray(direction, dtype=float)
         n, n_beams = direction.shape[:2]
         out = np.full((n, n_beams), np.inf)
-        lengths = [min(first_range_m, max_range_m)]
-        while lengths[-1] < max_range_m:
-            lengths.append(min(2.0 * lengths[-1], max_range_m))
+        lengths = _lengths(first_range_m, max_range_m)
         for c0 in range(0, n, chunk):
             o = origin[c0:c0 + chunk]
             for b in range(n_beams):

@@ -70,25 +70,27 @@ def cast_rays_2d(origin: np.ndarray, direction: np.ndarray, seg: np.ndarray,
     (S, 2, 2); inf where a ray hits nothing.
 
     ``reach`` (m) prunes: each chunk of rays is cast against the segments whose box meets the
-    chunk's origins' box grown by ``reach`` only (a hit within ``reach`` lies in both boxes), and a
-    ray that finds nothing that near is cast again against them all. The distances are those of
-    the full cast, bit for bit (the same operations on the same numbers; a minimum does not
-    depend on what else it is taken over). The DVL's 12 500 pings: ~40 × fewer pairs."""
+    chunk's origins' box grown by ``reach`` / 4 only (a hit that near lies in both boxes); a ray
+    that finds nothing that near is cast again with ``reach``, and then against all segments. The
+    distances are those of the full cast, bit for bit (the same operations on the same numbers; a
+    minimum does not depend on what else it is taken over). The DVL's 12 500 pings against a
+    2 048-segment cut: ~30 × fewer ray–segment pairs."""
     a, e = seg[:, 0], seg[:, 1] - seg[:, 0]
+    if reach is None:
+        return np.concatenate([_cast_chunk(origin[lo:lo + chunk], direction[lo:lo + chunk], a, e)
+                               for lo in range(0, origin.shape[0], chunk)] or [np.zeros(0)])
     out = np.full(origin.shape[0], np.inf)
-    if reach is not None:
-        s_lo, s_hi = np.minimum(seg[:, 0], seg[:, 1]), np.maximum(seg[:, 0], seg[:, 1])
-    for lo in range(0, origin.shape[0], chunk):
-        o, d = origin[lo:lo + chunk], direction[lo:lo + chunk]
-        if reach is None:
-            out[lo:lo + chunk] = _cast_chunk(o, d, a, e)
-            continue
-        near = np.all((s_hi >= o.min(axis=0) - reach) & (s_lo <= o.max(axis=0) + reach), axis=1)
-        out[lo:lo + chunk] = _cast_chunk(o, d, a[near], e[near])
-    if reach is not None:
-        far = np.flatnonzero(~(out <= reach))
-        if far.size:
-            out[far] = cast_rays_2d(origin[far], direction[far], seg, chunk)
+    s_lo, s_hi = np.minimum(seg[:, 0], seg[:, 1]), np.maximum(seg[:, 0], seg[:, 1])
+    todo = np.arange(origin.shape[0])
+    for near_m in (0.25 * reach, reach):
+        for lo in range(0, todo.size, chunk):
+            idx = todo[lo:lo + chunk]
+            o = origin[idx]
+            near = np.all((s_hi >= o.min(axis=0) - near_m) & (s_lo <= o.max(axis=0) + near_m), axis=1)
+            out[idx] = _cast_chunk(o, direction[idx], a[near], e[near])
+        todo = todo[~(out[todo] <= near_m)]
+    if todo.size:
+        out[todo] = cast_rays_2d(origin[todo], direction[todo], seg, chunk)
     return out
 
 
