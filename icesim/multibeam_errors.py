@@ -79,25 +79,38 @@ def bend_rays(angle_rad: np.ndarray, straight_m: np.ndarray, c_s: float, g: floa
         j = np.full(straight_m.shape, -1)
         return BentRays(straight_m, straight_m / c_s, j, np.zeros(straight_m.shape))
     hy, hz = straight_m * np.cos(a), straight_m * np.sin(a)          # straight hits (P, B)
-    chord = straight_m.copy()
-    rows = np.arange(n_ping)[:, None]
-    j = np.zeros(straight_m.shape, dtype=np.int64)
-    lam = np.zeros(straight_m.shape)
+    # Per beam (as arc_chord_angle computes them on the fan's angles): cos a, 2 R, the arc's side.
+    cos_a = np.cos(a[None, :])
+    two_radius = (2.0 * (c_s / (abs(g) * np.abs(cos_a))))[0]
+    sigma = (np.sign(g) * np.sign(cos_a))[0]
+    # Each iteration is a function of the chord alone, elementwise: a beam whose chord came back
+    # bit for bit unchanged stays so, and only the others are iterated again (the same numbers
+    # as iterating all of them until the last one has converged; `typical`: ~4 × fewer).
+    chord = straight_m.ravel().copy()
+    j = np.zeros(chord.size, dtype=np.int64)
+    lam = np.zeros(chord.size)
+    hy, hz = hy.ravel(), hz.ravel()
+    active = np.arange(chord.size)
     for _ in range(iterations):
-        a_c, _ = arc_chord_angle(a[None, :], chord, c_s, g)
-        j = np.clip(np.searchsorted(a, a_c) - 1, 0, n_beam - 2)
-        y0, z0 = hy[rows, j], hz[rows, j]
-        ey, ez = hy[rows, j + 1] - y0, hz[rows, j + 1] - z0
+        beam, c = active % n_beam, chord[active]
+        half = np.arcsin(np.clip(c / two_radius[beam], 0.0, 1.0))
+        a_c = a[beam] - sigma[beam] * half
+        ja = np.clip(np.searchsorted(a, a_c) - 1, 0, n_beam - 2)
+        at = active - beam + ja                                      # (ping, j) in the flat arrays
+        y0, z0 = hy[at], hz[at]
+        ey, ez = hy[at + 1] - y0, hz[at + 1] - z0
         dy, dz = np.cos(a_c), np.sin(a_c)
         with np.errstate(divide="ignore", invalid="ignore"):
             den = dy * ez - dz * ey
-            lam = -(dy * z0 - dz * y0) / den
+            la = -(dy * z0 - dz * y0) / den
             new = (y0 * ez - z0 * ey) / den
-        new = np.where(np.isfinite(new) & (new > 0), new, chord)
-        done = np.nanmax(np.abs(new - chord), initial=0.0) < 1e-10
-        chord = new
+        new = np.where(np.isfinite(new) & (new > 0), new, c)
+        done = np.nanmax(np.abs(new - c), initial=0.0) < 1e-10
+        j[active], lam[active], chord[active] = ja, la, new
         if done:
             break
+        active = active[~((new == c) | (np.isnan(new) & np.isnan(c)))]
+    chord, j, lam = chord.reshape(n_ping, n_beam), j.reshape(n_ping, n_beam), lam.reshape(n_ping, n_beam)
     kept = ~np.isfinite(lam) | np.isnan(chord)       # no neighbour to interpolate: the straight hit
     j = np.where(kept, -1, j)
     a_c, a_e = arc_chord_angle(a[None, :], chord, c_s, g)
