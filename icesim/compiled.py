@@ -15,14 +15,10 @@ the route it replaces, so a survey simulated through them is bit-identical to on
 - :func:`mesh_ranges`: the 3-D Möller–Trumbore casts of :class:`icesim.ray_mesh.RayCaster` (its
   NumPy route ``RayCaster.ranges_numpy``): the same candidate triangles per chunk, beam and length,
   ``np.cross`` and the 3-term sums written out in NumPy's order ((x₀ + x₁) + x₂).
-- :func:`lti_states`: the states of a discrete linear system ``x_{k+1} = A x_k + B u_k``, as
-  ``scipy.signal.dlsim`` computes them (``np.dot`` per step: a 3 × 3 ``dgemv``, written out as the
-  fused multiply-adds OpenBLAS computes).
 
 A BLAS or CPU that rounds otherwise would break the identity silently, so the callers check each
-kernel against its oracle on the survey's own first steps and fall back to the oracle on any
-difference (:func:`icesim.sensors.fan_ranges`, :meth:`icesim.ray_mesh.RayCaster.ranges`,
-:func:`icesim.nav.lti_states`).
+kernel against its oracle on the survey's own first pings and fall back to the oracle on any
+difference (:func:`icesim.sensors.fan_ranges`, :meth:`icesim.ray_mesh.RayCaster.ranges`).
 """
 
 from __future__ import annotations
@@ -165,23 +161,6 @@ def beam_ranges(ping, a, b, pa, pb, angles, cos_a, sin_a, n_ping):
                 if rho > 0 and rho < out[k, bi]:
                     out[k, bi] = rho
     return out
-
-
-@numba.njit(cache=True, nogil=True)
-def lti_states(a, b, u, x0):
-    """States (n, 3) of x_{k+1} = a x_k + b u_k from x_0 = ``x0``, ``a``, ``b`` (3, 3), inputs
-    ``u`` (n, 3): the ``xout`` of ``scipy.signal.dlsim((a, b, c, d, dt), u, x0=x0)``, step by step
-    as it computes it (``np.dot(a, x) + np.dot(b, u)``, each 3 × 3 product as OpenBLAS's ``dgemv``
-    rounds it: row r is fma(m_r2, v₂, fma(m_r0, v₀, m_r1 v₁)))."""
-    n = u.shape[0]
-    x = np.empty((n, 3))
-    x[0] = x0
-    for i in range(n - 1):
-        for r in range(3):
-            ax = _fma(a[r, 2], x[i, 2], _fma(a[r, 0], x[i, 0], a[r, 1] * x[i, 1]))
-            bu = _fma(b[r, 2], u[i, 2], _fma(b[r, 0], u[i, 0], b[r, 1] * u[i, 1]))
-            x[i + 1, r] = ax + bu
-    return x
 
 
 @numba.njit(cache=True, nogil=True)

@@ -18,8 +18,6 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from icesim import compiled
-
 _CELL_M = 10.0
 """The smallest grid cell of :class:`RayCaster`'s index, m."""
 
@@ -67,6 +65,8 @@ class RayCaster:
         inf where no triangle lies within ``max_range_m``. Compiled
         (:func:`icesim.compiled.mesh_ranges`), bit for bit :meth:`ranges_numpy`: checked against it
         on the first chunk of pings (a CPU that rounds otherwise falls back to it)."""
+        from icesim import compiled  # numba loads when a beam leaves the horizontal plane
+
         origin = np.ascontiguousarray(origin, dtype=float)
         direction = np.ascontiguousarray(direction, dtype=float)
         lengths = np.array(_lengths(first_range_m, max_range_m))

@@ -35,7 +35,6 @@ import trimesh
 
 from estimator.frames import j_times, rot_z
 from estimator.io import DvlRecord, MultibeamRecord
-from icesim import compiled
 from icesim.keel_slices import KeelSlicer
 from icesim.mission import MissionPath
 from icesim.motion import IcebergMotion
@@ -299,6 +298,8 @@ def fan_ranges_numpy(mesh: trimesh.Trimesh, q: np.ndarray, yaw: np.ndarray, side
 def _fan_ranges_compiled(mesh: trimesh.Trimesh, q: np.ndarray, yaw: np.ndarray, side: int,
                          angles: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray,
                          max_range_m: float) -> np.ndarray:
+    from icesim import compiled  # numba loads when a multibeam is simulated
+
     verts, _, faces, f_lo, f_hi = _fan_setup(mesh)
     fwd = np.column_stack([np.cos(yaw), np.sin(yaw)])
     look = side * np.column_stack([-fwd[:, 1], fwd[:, 0]])

@@ -1,7 +1,8 @@
-"""The simulator's fast routes against the routes they replaced, bit for bit (icesim.compiled and the
-pruned casts): the multibeam fan, the Janus DVL's 3-D casts, the aided-INS recursion, the DVL's
-pruned 2-D cast and the ray bending's shrinking iteration. Equality is exact (``np.array_equal``):
-each fast route computes the same floating-point operations on the same numbers."""
+"""The simulator's fast routes against the routes they replaced, bit for bit (icesim.compiled, the
+pruned casts, the leaner loops): the multibeam fan, the Janus DVL's 3-D casts, the aided-INS
+recursion against scipy's dlsim, the DVL's pruned 2-D cast and the ray bending's shrinking
+iteration. Equality is exact (``np.array_equal``): each fast route computes the same
+floating-point operations on the same numbers."""
 
 from __future__ import annotations
 
@@ -9,7 +10,6 @@ import numpy as np
 import pytest
 from scipy.signal import dlsim
 
-from icesim import compiled
 from icesim.ins_grades import GRADES
 from icesim.multibeam_errors import arc_chord_angle, bend_rays
 from icesim.nav import aided_loop, lti_states
@@ -78,7 +78,7 @@ def test_compiled_mesh_casts_are_the_numpy_casts(world):
 
 
 @pytest.mark.parametrize("name", sorted(GRADES))
-def test_compiled_ins_recursion_is_dlsim(name):
+def test_ins_recursion_is_dlsim(name):
     dt = 0.1
     phi, gamma = aided_loop(GRADES[name].aiding_tau_s, dt)
     rng = np.random.default_rng(0)
@@ -87,8 +87,6 @@ def test_compiled_ins_recursion_is_dlsim(name):
     x0 = np.array([0.0, 1e-5, 1e-7])
     sys_d = (phi, gamma, np.eye(3), np.zeros((3, 3)), dt)
     _, _, want = dlsim(sys_d, u, x0=x0)
-    assert np.array_equal(compiled.lti_states(np.ascontiguousarray(phi), np.ascontiguousarray(gamma), u, x0),
-                          want)
     assert np.array_equal(lti_states(sys_d, u, x0), want)
 
 
