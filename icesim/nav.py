@@ -263,6 +263,7 @@ def lti_states(sys_d: tuple, u: np.ndarray, x0: np.ndarray) -> np.ndarray:
         np.add(ax, bu[i], out=x[i + 1])
     return x
 
+
 def gauss_markov(xi: np.ndarray, xi0: np.ndarray, dt_s: float, tau_s: float, order: int) -> np.ndarray:
     """A stationary, unit-σ Gauss–Markov process on a uniform clock (step ``dt_s``) from the unit
     normal draws ``xi`` (n, k) and ``xi0`` (k,), exactly discretised. ``order`` 1: the

@@ -314,7 +314,7 @@ def fan_ranges(mesh: trimesh.Trimesh, q: np.ndarray, yaw: np.ndarray, side: int,
                cos_a: np.ndarray, sin_a: np.ndarray, max_range_m: float) -> np.ndarray:
     """As :func:`fan_ranges_numpy`, through the compiled kernels (:mod:`icesim.compiled`), bit for
     bit: checked against the NumPy route on the first pings (a BLAS or CPU that rounds otherwise
-    falls back to the NumPy route). 5000 pings × 256 beams: ~0.3 s against ~5 s."""
+    falls back to the NumPy route). `paper`'s 5 000 pings × 256 beams: ~8 × faster."""
     args = (mesh, q, yaw, side, angles, cos_a, sin_a, max_range_m)
     head = tuple(x[:_FAN_CHECK] if i in (1, 2) else x for i, x in enumerate(args))
     if not np.array_equal(_fan_ranges_compiled(*head), fan_ranges_numpy(*head)):
