@@ -1,4 +1,4 @@
-"""The simulator's compiled (numba) kernels, each the twin of a NumPy/SciPy route kept as its oracle.
+"""The simulator's compiled (numba) kernels, each the twin of a NumPy route kept as its oracle.
 
 They exist for speed only: each computes the same floating-point operations, in the same order, as
 the route it replaces, so a survey simulated through them is bit-identical to one simulated without
