@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_solve
 
-from estimator import noise_draws
+from estimator import covariance_compiled, noise_draws
 from estimator.errors import EstimatorError
 
 
@@ -61,7 +61,8 @@ def band_inverse_diagonals(chol_band: np.ndarray) -> tuple[np.ndarray, np.ndarra
     In blocks of size s ≥ u, L is block lower bidiagonal (diagonal blocks L_k, sub-diagonal blocks
     E_k), and Lᵀ Z = L⁻¹ (upper triangle zero) gives, from the last block back,
     Z_{k+1,k} = −Z_{k+1,k+1} E_k L_k⁻¹ and Z_{k,k} = L_k⁻ᵀ (L_k⁻¹ − E_kᵀ Z_{k+1,k}):
-    O(N s²) time, N/s steps of s × s products."""
+    O(N s²) time, N/s steps of s × s products
+    (compiled: :func:`estimator.covariance_compiled.takahashi_blocks`)."""
     u = chol_band.shape[0] - 1
     size = chol_band.shape[1]
     s = max(u, 1)
@@ -86,14 +87,8 @@ def band_inverse_diagonals(chol_band: np.ndarray) -> tuple[np.ndarray, np.ndarra
     linvs = np.tril(np.linalg.inv(diag_blk))
     z_diag = np.empty((nblk, s, s))
     z_sub = np.zeros((nblk, s, s))         # z_sub[k] = Z_{k+1,k}
-    linv = linvs[-1]
-    z = linv.T @ linv
-    z_diag[-1] = z
-    for k in range(nblk - 2, -1, -1):
-        linv = linvs[k]
-        zs = -(z @ sub_blk[k]) @ linv
-        z = linv.T @ (linv - sub_blk[k].T @ zs)
-        z_diag[k], z_sub[k] = z, zs
+    covariance_compiled.takahashi_blocks(np.ascontiguousarray(linvs), np.ascontiguousarray(sub_blk),
+                                         z_diag, z_sub)
     diag = np.diagonal(z_diag, axis1=1, axis2=2).reshape(-1)[:size]
     sub = np.zeros(total)
     inner = np.diagonal(z_diag, offset=-1, axis1=1, axis2=2)      # (nblk, s−1): Z[i+1, i] inside
@@ -106,9 +101,11 @@ def band_inverse_diagonals(chol_band: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def _blocks_from_rows(x: np.ndarray, middle: np.ndarray) -> np.ndarray:
-    """(n, 2, 2) diagonal blocks of X M Xᵀ for X (2n, k)."""
+    """(n, 2, 2) diagonal blocks of X M Xᵀ for X (2n, k): (X M) row by row against X (X M as
+    (Mᵀ Xᵀ)ᵀ, OpenBLAS's fast form for a tall X; a three-operand einsum runs a naive loop)."""
     xr = x.reshape(-1, 2, x.shape[1])
-    return np.einsum("nak,kl,nbl->nab", xr, middle, xr)
+    xm = np.ascontiguousarray((middle.T @ x.T).T).reshape(xr.shape[0], 2, -1)
+    return np.einsum("nal,nbl->nab", xm, xr)
 
 
 def normal_inverse_blocks(system) -> tuple[np.ndarray, np.ndarray]:
@@ -344,6 +341,10 @@ range noise, the AR(1) INS rows of A1 and of A2 (at the fit's σ's), the loop pa
 and the INS velocity error the survey states (A1 and A2 consistently)."""
 
 
+_COLUMNS = 50
+"""Draws pushed through Aᵀ and N⁻¹ at once by :func:`sampled_covariance` (peak memory, not time)."""
+
+
 def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: int = 200,
                        seed: int = 0, weighting: str = "sigma",
                        sources: tuple[str, ...] = NOISE_SOURCES) -> Covariance:
@@ -360,9 +361,12 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
 
     The sources: DVL velocity and range; INS position rows A1 and velocity rows A2 as AR(1) errors
     of the fit's σ's (what the residuals show); loop pairs A4; and the INS velocity error the
-    survey states (nav attributes), drawn by :func:`_smoothed_ins_error` and entering A1 and A2
-    consistently, as the navigation's own error does: the position spline absorbs most of it, and
-    what it cannot follow reaches the map through the heading, leaving little residual.
+    survey states (nav attributes), drawn by :func:`estimator.noise_draws.smoothed_ins_error` and
+    entering A1 and A2 consistently, as the navigation's own error does: the position spline
+    absorbs most of it, and what it cannot follow reaches the map through the heading, leaving
+    little residual. The (rows × samples) δy are assembled in place by
+    :func:`estimator.noise_draws.whitened_draws`; Aᵀ and N⁻¹ (the factor in hand) take them
+    :data:`_COLUMNS` at a time.
 
     ``sources`` (a subset of :data:`NOISE_SOURCES`) propagates only those; every source is drawn
     all the same (the same seed gives the same draws), so the covariances of disjoint subsets add
@@ -373,70 +377,27 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
         raise EstimatorError(f"sampled_covariance: unknown noise source(s) {unknown}; "
                              f"known: {list(NOISE_SOURCES)}")
     on = {name: float(name in sources) for name in NOISE_SOURCES}
-    obs, problem = search.obs, search.problem
+    obs = search.obs
     sol, _ = search.evaluate(c_free, refine=True)
     jac, dtheta = search.jacobian_and_dtheta(c_free)
-    rng = np.random.default_rng(seed)
+    wg = noise_draws.whitened_draws(search, sol, c_free, noise, np.random.default_rng(seed), samples, on)
     n, k = obs.n, samples
-    c = search.full(c_free)
-    psi_ping = search.basis_ping @ c
-    rows = sol.rows
-    wg = np.zeros((sol.residual.size, k))                 # whitened δy of the draws, all sources
-    # DVL velocity errors at the pings, horizontal NED, (m, 2, k) (isotropic in the plane, so the
-    # v → I rotation of a block's draw is immaterial)
-    t = obs.t_ping_s
-    speed = np.linalg.norm(obs.neg_u_ned_ping, axis=1)
-    if noise.dvl_model == "physical":
-        scale = noise.dvl_scale_sigma * rng.standard_normal(k)
-        du = scale[None, None, :] * (-obs.neg_u_ned_ping)[:, :, None]
-        du = du + noise.dvl_white_m_s * rng.standard_normal((t.size, 2, k))
-    else:
-        block = np.floor((t - t[0]) / max(noise.dvl_block_s, 1e-9)).astype(np.int64)
-        draws = rng.standard_normal((int(block[-1]) + 1, 2, k))
-        du = noise.dvl_fraction * speed[:, None, None] * draws[block]
-    du = on["dvl"] * du
-    # range noise along the beam (horizontal NED), per ping: (m, 2, k)
-    beam = obs.range_ned_ping / np.maximum(np.linalg.norm(obs.range_ned_ping, axis=1), 1e-9)[:, None]
-    dr = on["range"] * noise.range_m * beam[:, :, None] * rng.standard_normal((t.size, 1, k))
-    if "A1" in rows:
-        sw = np.sqrt(problem.w1)[:, None, None]
-        wg[rows["A1"]] = (sw * dr[obs.sel]).reshape(2 * n, k)
-        wg[rows["A1"]] += (on["ins_a1"] * sw * noise_draws.ar1_draws(
-            rng, obs.t_s, noise.ins_position_m, noise.ins_position_tau_s, k)).reshape(2 * n, k)
-    if "A2" in rows:
-        sw = np.sqrt(problem.w2)[:, None, None]
-        wg[rows["A2"]] = (sw * du[obs.sel]).reshape(2 * n, k)
-        wg[rows["A2"]] += (on["ins_a2"] * sw * noise_draws.ar1_draws(
-            rng, obs.t_s, noise.ins_velocity_m_s, noise.ins_velocity_tau_s, k)).reshape(2 * n, k)
-    if "A3" in rows:
-        # Eq. 10: the integrand holds R_bI (−R_Iv u): its error is R(−ψ)(−δu), integrated per interval
-        cs, sn = np.cos(psi_ping)[:, None], np.sin(psi_ping)[:, None]
-        rot = np.stack([cs * (-du[:, 0]) + sn * (-du[:, 1]), -sn * (-du[:, 0]) + cs * (-du[:, 1])], axis=1)
-        d3 = (search.integrator @ rot.reshape(t.size, 2 * k)).reshape(n - 1, 2, k)
-        # Eq. 10's lever arms R_bv r_i − R_bv r_{i−1}: R(−ψ) of the range error at both soundings
-        cs_s, sn_s = cs[obs.sel], sn[obs.sel]
-        dr_b = np.stack([cs_s * dr[obs.sel, 0] + sn_s * dr[obs.sel, 1],
-                         -sn_s * dr[obs.sel, 0] + cs_s * dr[obs.sel, 1]], axis=1)
-        d3 = d3 + dr_b[1:] - dr_b[:-1]
-        wg[rows["A3"]] = (np.sqrt(problem.w3)[:, None, None] * d3).reshape(2 * (n - 1), k)
-    if "A4" in rows:
-        wg[rows["A4"]] = on["loop"] * rng.standard_normal((rows["A4"].stop - rows["A4"].start, k))
-    if noise.ins_schuler_velocity_m_s > 0 or noise.ins_gm_velocity_m_s > 0 or noise.ins_scale_sigma > 0:
-        e_pos, e_vel = noise_draws.smoothed_ins_error(rng, obs.t_s, noise, k)
-        e_pos, e_vel = on["ins_stated"] * e_pos, on["ins_stated"] * e_vel
-        if "A1" in rows:
-            wg[rows["A1"]] += (np.sqrt(problem.w1)[:, None, None] * e_pos).reshape(2 * n, k)
-        if "A2" in rows:
-            wg[rows["A2"]] += (np.sqrt(problem.w2)[:, None, None] * e_vel).reshape(2 * n, k)
-    dth = sol.solve_normal(sol.apply_matrix_t(wg))
+    jtw = jac.T @ wg
+    # N⁻¹ Aᵀ δy, a few draws (columns) at a time: each column's arithmetic is the same, while the
+    # (unknowns × k) temporaries of Aᵀ and of the solve stay a fraction of the (rows × k) draws
+    dth = np.empty((2 * (n + sol.control_points_m.shape[0]), k))
+    for start in range(0, k, _COLUMNS):
+        cols = slice(start, min(start + _COLUMNS, k))
+        dth[:, cols] = sol.solve_normal(sol.apply_matrix_t(np.ascontiguousarray(wg[:, cols])))
+    del wg
     jtj_inv = np.linalg.inv(jac.T @ jac)
-    dc = jtj_inv @ (jac.T @ wg)
-    dth = dth + dtheta @ dc
+    dc = jtj_inv @ jtw
+    dth += dtheta @ dc
     nb = 2 * n
     db = dth[:nb].reshape(n, 2, k)
     g = rigid_gauge_basis(sol.sounding_b_m)
-    shape = db.reshape(nb, k) - g @ np.linalg.solve(g.T @ g, g.T @ db.reshape(nb, k))
-    shape = shape.reshape(n, 2, k)
+    shape = g @ np.linalg.solve(g.T @ g, g.T @ db.reshape(nb, k))
+    shape = np.subtract(db.reshape(nb, k), shape, out=shape).reshape(n, 2, k)
     blocks = np.einsum("nak,nbk->nab", db, db) / k
     shape_blocks_ = np.einsum("nak,nbk->nab", shape, shape) / k
     cov_p = dth[nb:] @ dth[nb:].T / k
