@@ -342,7 +342,8 @@ and the INS velocity error the survey states (A1 and A2 consistently)."""
 
 
 _COLUMNS = 50
-"""Draws pushed through Aᵀ and N⁻¹ at once by :func:`sampled_covariance` (peak memory, not time)."""
+"""Draws pushed through Aᵀ at once by :func:`sampled_covariance` (peak memory, not time; Aᵀ's
+arithmetic is column by column, the same for any number of columns)."""
 
 
 def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: int = 200,
@@ -365,8 +366,8 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
     entering A1 and A2 consistently, as the navigation's own error does: the position spline
     absorbs most of it, and what it cannot follow reaches the map through the heading, leaving
     little residual. The (rows × samples) δy are assembled in place by
-    :func:`estimator.noise_draws.whitened_draws`; Aᵀ and N⁻¹ (the factor in hand) take them
-    :data:`_COLUMNS` at a time.
+    :func:`estimator.noise_draws.whitened_draws`; Aᵀ takes them :data:`_COLUMNS` at a time, N⁻¹
+    (the factor in hand) all at once.
 
     ``sources`` (a subset of :data:`NOISE_SOURCES`) propagates only those; every source is drawn
     all the same (the same seed gives the same draws), so the covariances of disjoint subsets add
@@ -383,13 +384,16 @@ def sampled_covariance(search, c_free: np.ndarray, noise: NoiseModel, samples: i
     wg = noise_draws.whitened_draws(search, sol, c_free, noise, np.random.default_rng(seed), samples, on)
     n, k = obs.n, samples
     jtw = jac.T @ wg
-    # N⁻¹ Aᵀ δy, a few draws (columns) at a time: each column's arithmetic is the same, while the
-    # (unknowns × k) temporaries of Aᵀ and of the solve stay a fraction of the (rows × k) draws
-    dth = np.empty((2 * (n + sol.control_points_m.shape[0]), k))
+    # Aᵀ δy a few draws (columns) at a time: each column's arithmetic is the same, while Aᵀ's
+    # temporaries stay a fraction of the (rows × k) draws, which are gone before the solve (its
+    # banded substitutions and tall products take all k columns at once: they round alike only so)
+    rhs = np.empty((2 * (n + sol.control_points_m.shape[0]), k))
     for start in range(0, k, _COLUMNS):
         cols = slice(start, min(start + _COLUMNS, k))
-        dth[:, cols] = sol.solve_normal(sol.apply_matrix_t(np.ascontiguousarray(wg[:, cols])))
+        rhs[:, cols] = sol.apply_matrix_t(np.ascontiguousarray(wg[:, cols]))
     del wg
+    dth = sol.solve_normal(rhs)
+    del rhs
     jtj_inv = np.linalg.inv(jac.T @ jac)
     dc = jtj_inv @ jtw
     dth += dtheta @ dc

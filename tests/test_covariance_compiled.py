@@ -192,3 +192,30 @@ def test_whitened_draws_equal_the_numpy_assembly(full_search, model, sources):
     new = noise_draws.whitened_draws(search, sol, c_free, quiet, np.random.default_rng(5), k, on)
     ref = whitened_reference(search, sol, c_free, quiet, np.random.default_rng(5), k, on)
     assert np.array_equal(new, ref)
+
+
+def test_sampled_covariance_equals_the_numpy_pipeline(full_search):
+    """Every field of the Covariance bit for bit as bc72c59 computed it (δy, then N⁻¹ Aᵀ δy over all
+    draws at once, the heading term, the rigid gauge), with more draws than one chunk of Aᵀ."""
+    search, c_free = full_search
+    sol, _ = search.evaluate(c_free, refine=True)
+    jac, dtheta = search.jacobian_and_dtheta(c_free)
+    t = search.obs.t_s
+    noise = _noise(t, range_m=0.02, ins_gm_velocity_m_s=0.04, ins_gm_order=2, ins_gm_tau_s=900.0,
+                   gps_t_s=(float(t[0]), float(t[-1])))
+    k = unc._COLUMNS + 13
+    cov = unc.sampled_covariance(search, c_free, noise, samples=k, seed=4)
+    on = {name: 1.0 for name in unc.NOISE_SOURCES}
+    wg = whitened_reference(search, sol, c_free, noise, np.random.default_rng(4), k, on)
+    dth = sol.solve_normal(sol.apply_matrix_t(wg))
+    dc = np.linalg.inv(jac.T @ jac) @ (jac.T @ wg)
+    dth = dth + dtheta @ dc
+    n = search.obs.n
+    db = dth[:2 * n].reshape(n, 2, k)
+    g = unc.rigid_gauge_basis(sol.sounding_b_m)
+    shape = (db.reshape(2 * n, k) - g @ np.linalg.solve(g.T @ g, g.T @ db.reshape(2 * n, k))).reshape(n, 2, k)
+    assert np.array_equal(cov.sounding_b_m2, np.einsum("nak,nbk->nab", db, db) / k)
+    assert np.array_equal(cov.sounding_shape_b_m2, np.einsum("nak,nbk->nab", shape, shape) / k)
+    assert np.array_equal(cov.position_control_m2, dth[2 * n:] @ dth[2 * n:].T / k)
+    assert np.array_equal(cov.heading_control_rad2[1:, 1:], dc @ dc.T / k)
+    assert cov.nees_quantiles == noise_draws.draw_nees_quantiles(shape, cov.sounding_shape_b_m2)
