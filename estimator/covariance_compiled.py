@@ -1,4 +1,5 @@
-"""The compiled (numba) recursions of :mod:`estimator.noise_draws`, operation for operation.
+"""The covariances' compiled (numba) kernels: the recursions of :mod:`estimator.noise_draws`,
+operation for operation, and the block Takahashi recursion of :mod:`estimator.uncertainty`.
 
 A Gauss–Markov draw is a recursion along time of a (2, k) state, one step per sample: in NumPy
 each step is a few calls on (2, k) rows (12 500 steps of ≈ 20 µs for the ``full`` preset's 200
@@ -6,7 +7,9 @@ draws), here one pass. The arithmetic is the NumPy form's, element by element, s
 bit for bit: a·x + b·d for the first order; for the second order the 2 × 2 products Φ s and R d
 the way OpenBLAS's ``dgemm`` forms them (``fma(a₁, s₁, a₀ s₀)``, :func:`_fma`), and the
 back-smoothing's interpolation and gradient as ``numpy.interp`` and ``numpy.gradient`` compute them
-(``tests/test_covariance_compiled.py`` keeps the NumPy forms as oracles).
+(``tests/test_covariance_compiled.py`` keeps the NumPy forms as oracles). The Takahashi recursion
+(:func:`takahashi_blocks`) runs its s × s products as plain loops: equal to the NumPy form's to
+rounding (``tests/test_estimator_uncertainty.py`` checks it against the dense inverse).
 """
 
 from __future__ import annotations
