@@ -1,5 +1,5 @@
-"""The covariances' compiled (numba) kernels: the recursions of :mod:`estimator.noise_draws`,
-operation for operation, and the block Takahashi recursion of :mod:`estimator.uncertainty`.
+"""The compiled (numba) kernels of the sampled covariance's draws (:mod:`estimator.noise_draws`),
+operation for operation.
 
 A Gauss–Markov draw is a recursion along time of a (2, k) state, one step per sample: in NumPy
 each step is a few calls on (2, k) rows (12 500 steps of ≈ 20 µs for the ``full`` preset's 200
@@ -7,9 +7,7 @@ draws), here one pass. The arithmetic is the NumPy form's, element by element, s
 bit for bit: a·x + b·d for the first order; for the second order the 2 × 2 products Φ s and R d
 the way OpenBLAS's ``dgemm`` forms them (``fma(a₁, s₁, a₀ s₀)``, :func:`_fma`), and the
 back-smoothing's interpolation and gradient as ``numpy.interp`` and ``numpy.gradient`` compute them
-(``tests/test_covariance_compiled.py`` keeps the NumPy forms as oracles). The Takahashi recursion
-(:func:`takahashi_blocks`) runs its s × s products as plain loops: equal to the NumPy form's to
-rounding (``tests/test_estimator_uncertainty.py`` checks it against the dense inverse).
+(``tests/test_covariance_compiled.py`` keeps the NumPy forms as oracles).
 """
 
 from __future__ import annotations
@@ -189,48 +187,3 @@ def smoothed_at(vel, grid, dt, fixes, at_fix, coef, uniform, idx, out_pos, out_v
                         out_vel[r, a, j] += w_vel[r] * (on * e)
             r += 1
 
-
-@numba.njit(cache=True, nogil=True)
-def takahashi_blocks(linvs, sub_blk, z_diag, z_sub):  # pragma: no cover - compiled
-    """The block Takahashi recursion of :func:`estimator.uncertainty.band_inverse_diagonals`, from
-    the last block back: Z_{k+1,k} = −Z_{k+1,k+1} E_k L_k⁻¹, Z_{k,k} = L_k⁻ᵀ (L_k⁻¹ − E_kᵀ Z_{k+1,k}),
-    for ``linvs`` the L_k⁻¹ and ``sub_blk`` the E_k (nblk, s, s); fills ``z_diag`` and ``z_sub``
-    (z_sub[k] = Z_{k+1,k}; the last stays as given). Plain loops: the sums run in another order
-    than BLAS's, so the entries agree with the NumPy form's to rounding."""
-    nblk, s = linvs.shape[0], linvs.shape[1]
-    t = np.empty((s, s))
-    u = np.empty((s, s))
-    last = linvs[nblk - 1]
-    for i in range(s):
-        for j in range(s):
-            acc = 0.0
-            for m in range(s):
-                acc += last[m, i] * last[m, j]
-            z_diag[nblk - 1, i, j] = acc
-    for k in range(nblk - 2, -1, -1):
-        linv, e, z, zs = linvs[k], sub_blk[k], z_diag[k + 1], z_sub[k]
-        for i in range(s):              # t = Z_{k+1,k+1} E_k
-            for j in range(s):
-                acc = 0.0
-                for m in range(s):
-                    acc += z[i, m] * e[m, j]
-                t[i, j] = acc
-        for i in range(s):              # zs = −t L_k⁻¹
-            for j in range(s):
-                acc = 0.0
-                for m in range(s):
-                    acc += t[i, m] * linv[m, j]
-                zs[i, j] = -acc
-        for i in range(s):              # u = L_k⁻¹ − E_kᵀ zs
-            for j in range(s):
-                acc = 0.0
-                for m in range(s):
-                    acc += e[m, i] * zs[m, j]
-                u[i, j] = linv[i, j] - acc
-        out = z_diag[k]
-        for i in range(s):              # Z_{k,k} = L_k⁻ᵀ u
-            for j in range(s):
-                acc = 0.0
-                for m in range(s):
-                    acc += linv[m, i] * u[m, j]
-                out[i, j] = acc

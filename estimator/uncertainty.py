@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_solve
 
-from estimator import covariance_compiled, noise_draws
+from estimator import noise_draws
 from estimator.errors import EstimatorError
 
 
@@ -61,8 +61,7 @@ def band_inverse_diagonals(chol_band: np.ndarray) -> tuple[np.ndarray, np.ndarra
     In blocks of size s ≥ u, L is block lower bidiagonal (diagonal blocks L_k, sub-diagonal blocks
     E_k), and Lᵀ Z = L⁻¹ (upper triangle zero) gives, from the last block back,
     Z_{k+1,k} = −Z_{k+1,k+1} E_k L_k⁻¹ and Z_{k,k} = L_k⁻ᵀ (L_k⁻¹ − E_kᵀ Z_{k+1,k}):
-    O(N s²) time, N/s steps of s × s products
-    (compiled: :func:`estimator.covariance_compiled.takahashi_blocks`)."""
+    O(N s²) time, N/s steps of s × s products."""
     u = chol_band.shape[0] - 1
     size = chol_band.shape[1]
     s = max(u, 1)
@@ -87,8 +86,14 @@ def band_inverse_diagonals(chol_band: np.ndarray) -> tuple[np.ndarray, np.ndarra
     linvs = np.tril(np.linalg.inv(diag_blk))
     z_diag = np.empty((nblk, s, s))
     z_sub = np.zeros((nblk, s, s))         # z_sub[k] = Z_{k+1,k}
-    covariance_compiled.takahashi_blocks(np.ascontiguousarray(linvs), np.ascontiguousarray(sub_blk),
-                                         z_diag, z_sub)
+    linv = linvs[-1]
+    z = linv.T @ linv
+    z_diag[-1] = z
+    for k in range(nblk - 2, -1, -1):
+        linv = linvs[k]
+        zs = -(z @ sub_blk[k]) @ linv
+        z = linv.T @ (linv - sub_blk[k].T @ zs)
+        z_diag[k], z_sub[k] = z, zs
     diag = np.diagonal(z_diag, axis1=1, axis2=2).reshape(-1)[:size]
     sub = np.zeros(total)
     inner = np.diagonal(z_diag, offset=-1, axis1=1, axis2=2)      # (nblk, s−1): Z[i+1, i] inside
