@@ -11,7 +11,6 @@ import dataclasses
 import json
 import logging
 import math
-import sys
 import textwrap
 from collections.abc import Sequence
 
@@ -196,4 +195,6 @@ def _json_ready(checks: dict) -> dict:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from estimator.commandline import exit_now
+
+    exit_now(main())   # skips the teardown of numba, SciPy, ...: ~0.3 s

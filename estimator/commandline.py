@@ -34,7 +34,7 @@ import tomllib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -70,8 +70,8 @@ def add_standard_options(parser: argparse.ArgumentParser, *, progress: bool = Fa
 
     Also makes the parser's own usage errors (an unknown option, a missing argument) end with a
     line ``error: ...`` and exit status 2, as every other bad input does."""
-    parser.add_argument("--version", action="version",
-                        version=f"%(prog)s ({DISTRIBUTION} {package_version()})")
+    parser.add_argument("--version", action=_VersionAction,
+                        help="show program's version number and exit")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="more log output: -v the testbed's debug messages, -vv also other "
                              "libraries' (repeatable)")
@@ -81,6 +81,20 @@ def add_standard_options(parser: argparse.ArgumentParser, *, progress: bool = Fa
         parser.add_argument("--progress", action="store_true",
                             help="show the progress bar even when stderr is not a terminal")
     parser.error = functools.partial(_usage_error, parser)  # type: ignore[method-assign]
+
+
+class _VersionAction(argparse.Action):
+    """``--version`` (as argparse's ``action="version"``): the installed version, looked up only
+    when asked (importlib.metadata scans the installed distributions: ~40 ms that every other
+    start of a command would pay)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS,
+                 default: Any = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        sys.stdout.write(f"{parser.prog} ({DISTRIBUTION} {package_version()})\n")
+        parser.exit()
 
 
 def _usage_error(parser: argparse.ArgumentParser, message: str) -> None:
@@ -284,12 +298,44 @@ def progress_bar(total: int | None = None, *, enabled: bool | None = None, desc:
                  unit: str = "run", **options: Any):
     """A tqdm bar on stderr: shown when stderr is a terminal, or when ``enabled`` is True (the
     ``--progress`` flag); otherwise a disabled bar with the same interface. ``options`` go to
-    tqdm (``initial``, ``smoothing``, ...; ``leave`` is False unless given)."""
-    from tqdm.auto import tqdm
-
+    tqdm (``initial``, ``smoothing``, ...; ``leave`` is False unless given). A bar not shown is a
+    :class:`_HiddenBar`, which does not import tqdm (~50 ms of a command's start)."""
     show = bool(enabled) or sys.stderr.isatty()
+    if not show:
+        return _HiddenBar(total=total, initial=options.get("initial", 0))
+    from tqdm.std import tqdm  # the terminal's bar (tqdm.auto would also load asyncio)
+
     options.setdefault("leave", False)
-    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=not show, **options)
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=False, **options)
+
+
+class _HiddenBar:
+    """The part of tqdm's interface that the commands use, for a bar that is not shown: it counts
+    (``n``, ``total``) and draws nothing."""
+
+    disable = True
+
+    def __init__(self, total: int | None = None, initial: int = 0) -> None:
+        self.total, self.n = total, initial
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+
+    def reset(self, total: int | None = None) -> None:
+        self.n = 0
+        if total is not None:
+            self.total = total
+
+    def set_description_str(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    set_description = set_postfix = set_postfix_str = refresh = close = set_description_str
+
+    def __enter__(self) -> _HiddenBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 @contextmanager
@@ -343,6 +389,25 @@ def _message(exc: BaseException) -> str:
     if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
         return f"{exc.filename}: {exc.strerror}"
     return str(exc)
+
+
+def exit_now(code: int | None) -> NoReturn:
+    """End a command's process with exit status ``code`` (None: 0) without the interpreter's
+    teardown, for a command's ``if __name__ == "__main__":`` only (never in a library call).
+
+    Python's teardown clears every module and collects what they hold: after a fit (numba,
+    SciPy, trimesh loaded) that takes as long as the fit itself (~0.3 s idle, 1 s on a busy
+    machine). The process's state dies with it anyway, so this does the part that matters: the
+    ``atexit`` handlers (logging's flush among them), and stdout and stderr flushed."""
+    import atexit
+
+    try:
+        atexit._run_exitfuncs()   # what sys.exit would run first (handlers flush and close)
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except BaseException:  # a broken pipe, say: still end with the command's own status
+        pass
+    os._exit(code or 0)
 
 
 def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None,

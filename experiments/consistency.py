@@ -101,7 +101,8 @@ def run_study(out: Path, planned: list[tuple[str, dict[str, Any]]], *, workers: 
         if progress is not None:
             progress()
 
-    sweep_exec.run_all(list(todo.items()), on_done, run_fn=run_one, workers=workers, scheduler=scheduler)
+    sweep_exec.run_all(list(todo.items()), on_done, run_fn=run_one, workers=workers, scheduler=scheduler,
+                       share_surveys=True)
     return load_rows(out)
 
 

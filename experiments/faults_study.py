@@ -233,7 +233,7 @@ def run_study(out: Path, seeds: Sequence[int], nees_seeds: Sequence[int] = (), *
             progress()
 
     sweep_exec.run_all([(key, spec) for key, (_, spec, _) in todo.items()], on_done, run_fn=run_one,
-                       workers=workers, scheduler=scheduler)
+                       workers=workers, scheduler=scheduler, share_surveys=True)
     return load_rows(out)
 
 

@@ -171,7 +171,7 @@ def run_study(out: Path, todo_specs: dict[tuple[str, str, int], dict[str, Any]],
             progress()
 
     sweep_exec.run_all([(key, spec) for key, (_, _, spec, _) in todo.items()], on_done, run_fn=run_one,
-                       workers=workers, scheduler=scheduler)
+                       workers=workers, scheduler=scheduler, share_surveys=True)
 
 
 def report(out: Path, points: Sequence[PlannedPoint], axes: Sequence[Axis], methods: Sequence[str],

@@ -18,8 +18,8 @@ import functools
 import hashlib
 import json
 import math
-import sys
 import time
+from collections import OrderedDict
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -84,12 +84,59 @@ def validate_spec(spec: Mapping[str, Any]) -> None:
     _build(normalise_spec(spec))
 
 
-@functools.lru_cache(maxsize=8)
-def _simulate_cached(scenario_toml: str, seed: int):
+SurveyKey = tuple[str, int]   # (the scenario's TOML, as simulated, the seed): one simulated survey
+
+SURVEY_CACHE_SIZE = 8
+_surveys: OrderedDict[SurveyKey, tuple[Any, Any]] = OrderedDict()   # this process's, least recent first
+
+
+def simulated(key: SurveyKey) -> tuple[Any, Any]:
+    """``(Survey, Truth)`` of ``key``, simulated once per process: the runs of one survey (the
+    methods and fit settings of a sweep, a study or a report) share it. Keeps the last
+    :data:`SURVEY_CACHE_SIZE` surveys."""
+    if key in _surveys:
+        _surveys.move_to_end(key)
+        return _surveys[key]
     from icesim import simulate
     from icesim.scenario import from_toml
 
-    return simulate(from_toml(scenario_toml), seed)
+    value = simulate(from_toml(key[0]), key[1])
+    keep_survey(key, value)
+    return value
+
+
+def keep_survey(key: SurveyKey, value: tuple[Any, Any]) -> None:
+    """Put ``(Survey, Truth)``, simulated elsewhere (e.g. by :func:`simulate_survey` on another
+    worker), into this process's cache, so that the runs of ``key`` here do not simulate it."""
+    _surveys[key] = value
+    _surveys.move_to_end(key)
+    while len(_surveys) > SURVEY_CACHE_SIZE:
+        _surveys.popitem(last=False)
+
+
+def survey_key(spec: Mapping[str, Any]) -> SurveyKey | None:
+    """The survey that the run of ``spec`` simulates (None for a survey-file spec, or a spec that
+    does not build: its run fails by itself). The multibeam is simulated only when it is used: by
+    the fit (``pairs.source = "icp"``) or for the 3-D map metrics (``maps``)."""
+    if "survey" in spec:
+        return None
+    try:
+        spec = normalise_spec(spec)
+        scenario, config = _build(spec)
+    except Exception:  # a bad spec is the run's own error, reported by run_one
+        return None
+    if not (spec["maps"] or config.pairs.source == "icp"):
+        scenario = scenario.with_overrides({"multibeam.enabled": False})
+    return scenario.to_toml(), spec["seed"]
+
+
+def simulate_survey(key: SurveyKey) -> tuple[Any, Any] | None:
+    """A sweep's task: the survey of ``key`` (:func:`simulated`), or None if the simulation
+    raised (each run of it then simulates it again, and fails as a result)."""
+    try:
+        return simulated(key)
+    except Exception:  # the runs report it, each as its own failed result
+        return None
 
 
 def _flat_overrides(prefix: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
@@ -128,7 +175,7 @@ def run_one(spec: Mapping[str, Any]) -> dict[str, Any]:
         if not (spec["maps"] or config.pairs.source == "icp"):
             scenario = scenario.with_overrides({"multibeam.enabled": False})
         start = time.perf_counter()
-        survey, truth = _simulate_cached(scenario.to_toml(), spec["seed"])
+        survey, truth = simulated((scenario.to_toml(), spec["seed"]))  # ~0 s when already simulated
         row["simulate_seconds"] = time.perf_counter() - start
         start = time.perf_counter()
         heading = None
@@ -389,4 +436,6 @@ def _main(argv: list[str] | None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from estimator.commandline import exit_now
+
+    exit_now(main())   # skips the teardown of numba, SciPy, ...: ~0.3 s

@@ -94,7 +94,7 @@ def execute(out: Path, specs: Sequence[Mapping[str, Any]], *, tool: str, argumen
 
     shipped = [(key, sweep_store.with_scenario_text(spec, texts)) for key, spec in todo]
     where = sweep_exec.run_all(shipped, on_done, run_fn=run_in_worker, workers=workers,
-                               scheduler=scheduler, version=version)
+                               scheduler=scheduler, version=version, share_surveys=True)
     manifest.update({"finished_at": sweep_store.now(), "computed": len(todo), "execution": where})
     sweep_store.write_manifest(out, manifest)
     return manifest

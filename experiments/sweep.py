@@ -106,7 +106,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -252,7 +251,7 @@ def run_sweep(grid: Grid, options: SweepOptions = SweepOptions(), *,
     try:
         where = sweep_exec.run_all(shipped, on_done, run_fn=run_fn or run_in_worker,
                                    workers=options.workers, scheduler=options.scheduler,
-                                   version=version, on_lost=on_lost)
+                                   version=version, on_lost=on_lost, share_surveys=run_fn is None)
     except ClusterError as exc:  # a worker with other code, or no scheduler: nothing more will run
         manifest.update({"computed": computed, "stopped": str(exc)})
         sweep_store.write_manifest(out, manifest)
@@ -470,4 +469,6 @@ def _final_line(grid: Grid, result: SweepResult, seconds: float, allow_failures:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from estimator.commandline import exit_now
+
+    exit_now(main())   # skips the teardown of Dask, pandas, ...

@@ -4,8 +4,8 @@ as it completes. Nothing here writes files or prints; the caller's ``on_done`` a
 The function shipped to the workers is :func:`execute`, a module-level function of this small
 module, with the caller's ``run_fn`` (e.g. ``experiments.run.run_one``, pickled by reference): a
 worker imports the run function's module when the first task arrives. This module imports nothing
-of the project but the sweep's store (the code version), so the study modules it serves may import
-it without a cycle.
+of the project at import time (the sweep's store and :mod:`experiments.run` when used), so the
+study modules it serves may import it without a cycle.
 
 Two kinds of failure are told apart:
 
@@ -21,6 +21,15 @@ Dask itself already re-runs the tasks of a worker that dies (up to the scheduler
 ``distributed.scheduler.allowed-failures``, default 3); a task that outlives that fails with
 ``KilledWorker`` and is resubmitted here.
 
+Simulate once (``share_surveys``): the runs of one survey (the methods and fit settings of one
+(scenario, overrides, seed), :func:`experiments.run.survey_key`) share one simulation. On Dask
+the survey is one task (:func:`simulate_task`) on which its runs depend: Dask runs them where
+the survey is, or moves the survey (a few MB) to a free worker, and each run puts it into its
+worker's simulation cache (:func:`experiments.run.keep_survey`) before it runs. The surveys are
+prioritised in order of their first run, so a worker finishes the runs of one survey before it
+simulates a later one (few surveys in memory at once), and each is released after its last run.
+In this process, the runs are taken survey by survey.
+
 Every worker must run the client's code: a run's numbers, and its run file's key, belong to one
 code version (:func:`experiments.sweep_store.code_version`). Before any run, the version of every
 worker the scheduler knows is checked (``client.run``), and every task carries the client's version
@@ -30,6 +39,7 @@ A difference raises :class:`CodeVersionMismatch` and stops the sweep.
 
 from __future__ import annotations
 
+import collections
 import functools
 import logging
 import time
@@ -107,9 +117,55 @@ def execute(run_fn: RunFn, spec: Mapping[str, Any], version: str | None = None) 
     return {"row": row, "wall_seconds": time.perf_counter() - start}
 
 
+def simulate_task(survey: tuple[str, int], version: str | None = None) -> Any:
+    """The task of one shared survey (``share_surveys``): ``(Survey, Truth)``, or None if the
+    simulation raised (each run then simulates it again and fails as its own result). Checks the
+    worker's code version first, as :func:`execute` does."""
+    if version is not None and worker_code_version() != version:
+        raise CodeVersionMismatch(_worker_address(), worker_code_version(), version)
+    from experiments.run import simulate_survey
+
+    return simulate_survey(survey)
+
+
+def execute_with_survey(run_fn: RunFn, spec: Mapping[str, Any], version: str | None,
+                        survey: tuple[str, int], simulated: Any) -> dict[str, Any]:
+    """:func:`execute`, after putting the shared survey ``simulated`` (the result of
+    :func:`simulate_task`) into this worker's simulation cache."""
+    if simulated is not None:
+        from experiments.run import keep_survey
+
+        keep_survey(survey, simulated)
+    return execute(run_fn, spec, version)
+
+
+def survey_groups(tasks: Sequence[tuple[str, Mapping[str, Any]]]) -> dict[str, tuple[str, int]]:
+    """``run key -> survey key`` (:func:`experiments.run.survey_key`) of the tasks that simulate
+    a survey; in the order of the tasks."""
+    from experiments.run import survey_key
+
+    out = {}
+    for key, spec in tasks:
+        survey = survey_key(spec)
+        if survey is not None:
+            out[key] = survey
+    return out
+
+
+def by_survey(tasks: Sequence[tuple[str, Mapping[str, Any]]], groups: Mapping[str, tuple[str, int]]
+              ) -> list[tuple[str, Mapping[str, Any]]]:
+    """The tasks survey by survey (surveys in the order of their first task, the runs of each in
+    their order; a task without a survey stays where its own group would be, alone)."""
+    order: dict[Any, list[tuple[str, Mapping[str, Any]]]] = {}
+    for key, spec in tasks:
+        order.setdefault(groups.get(key, ("", key)), []).append((key, spec))
+    return [task for group in order.values() for task in group]
+
+
 def run_all(tasks: Sequence[tuple[str, Mapping[str, Any]]], on_done: OnDone, *, run_fn: RunFn,
             workers: int | None = None, scheduler: str | None = None, version: str | None = None,
-            on_lost: OnLost | None = None, resubmits: int = DEFAULT_RESUBMITS) -> dict[str, Any]:
+            on_lost: OnLost | None = None, resubmits: int = DEFAULT_RESUBMITS,
+            share_surveys: bool = False) -> dict[str, Any]:
     """Run every ``(key, spec)`` task and call ``on_done(key, row, wall_seconds)`` as each finishes.
 
     ``scheduler``: address of a running Dask scheduler to attach to. Otherwise a ``LocalCluster``
@@ -117,10 +173,13 @@ def run_all(tasks: Sequence[tuple[str, Mapping[str, Any]]], on_done: OnDone, *, 
     in this process, without Dask. ``version``: the client's code version, checked on every worker
     (:class:`CodeVersionMismatch`). A task lost to the infrastructure is submitted again up to
     ``resubmits`` times, then reported by ``on_lost(key, reason)`` (without ``on_lost``: by
-    ``on_done`` with an error row). Returns a description of where the runs ran (for the manifest).
+    ``on_done`` with an error row). ``share_surveys``: ``run_fn`` simulates through
+    :func:`experiments.run.simulated` (``run_one`` does): simulate each survey once for its runs
+    (see the module's docstring). Returns a description of where the runs ran (for the manifest).
     """
+    groups = survey_groups(tasks) if share_surveys else {}
     if scheduler is None and workers == 0:
-        for key, spec in tasks:
+        for key, spec in by_survey(tasks, groups):
             result = execute(run_fn, spec)
             on_done(key, result["row"], result["wall_seconds"])
         return {"executor": "in-process", "workers": 0}
@@ -152,29 +211,60 @@ def run_all(tasks: Sequence[tuple[str, Mapping[str, Any]]], on_done: OnDone, *, 
         if seen == 0:
             log.info("the scheduler has no workers yet: the runs wait for workers to join (each "
                      "worker's code version is checked at its first run)")
-        _submit_and_collect(client, tasks, on_done, on_lost, run_fn, version, resubmits)
+        _submit_and_collect(client, tasks, on_done, on_lost, run_fn, version, resubmits, groups)
     return where
 
 
 def _submit_and_collect(client, tasks: Sequence[tuple[str, Mapping[str, Any]]], on_done: OnDone,
                         on_lost: OnLost | None, run_fn: RunFn, version: str | None,
-                        resubmits: int) -> None:
+                        resubmits: int, groups: Mapping[str, tuple[str, int]] | None = None) -> None:
+    import hashlib
+
     from dask.distributed import as_completed
 
-    specs = {key: dict(spec) for key, spec in tasks}
+    groups = groups or {}
+    specs = {key: dict(spec) for key, spec in by_survey(tasks, groups)}
     attempts: dict[str, int] = {}
     futures: dict[Any, str] = {}
     pending = as_completed()
     warned: set[str] = set()  # kinds of infrastructure failure already logged in full
+    # shared surveys: a priority per survey (earlier first), the survey's future, its runs left
+    priority = {survey: -i for i, survey in enumerate(dict.fromkeys(groups.values()))}
+    left = collections.Counter(groups[key] for key in specs if key in groups)
+    surveys: dict[tuple[str, int], Any] = {}
+    survey_attempts: collections.Counter = collections.Counter()
+
+    def survey_future(survey: tuple[str, int]):
+        future = surveys.get(survey)
+        if future is None or future.status in ("error", "cancelled", "lost"):   # (again) after a loss
+            survey_attempts[survey] += 1
+            name = hashlib.sha256(f"{survey[1]}\0{survey[0]}".encode()).hexdigest()[:16]
+            future = surveys[survey] = client.submit(
+                simulate_task, survey, version, key=f"sweep-survey-{name}-{survey_attempts[survey]}",
+                pure=False, priority=priority[survey])
+        return future
 
     def submit(key: str) -> None:
         attempts[key] = attempts.get(key, 0) + 1
-        future = client.submit(execute, run_fn, specs[key], version, key=f"sweep-run-{key}-{attempts[key]}",
-                               pure=False)
+        name = f"sweep-run-{key}-{attempts[key]}"
+        survey = groups.get(key)
+        if survey is None:
+            future = client.submit(execute, run_fn, specs[key], version, key=name, pure=False)
+        else:
+            future = client.submit(execute_with_survey, run_fn, specs[key], version, survey,
+                                   survey_future(survey), key=name, pure=False, priority=priority[survey])
         futures[future] = key
         pending.add(future)
 
+    def finished(key: str) -> None:   # a run done or lost for good: release its survey after its last run
+        survey = groups.get(key)
+        if survey is not None:
+            left[survey] -= 1
+            if left[survey] == 0 and survey in surveys:
+                surveys.pop(survey).release()
+
     def lose(key: str, reason: str) -> None:
+        finished(key)
         if on_lost is not None:
             on_lost(key, reason)
         else:  # a caller without on_lost gets an error row, as before on_lost existed
@@ -215,6 +305,7 @@ def _submit_and_collect(client, tasks: Sequence[tuple[str, Mapping[str, Any]]], 
                 continue
             finally:
                 future.release()
+            finished(key)
             on_done(key, result["row"], result["wall_seconds"])
     finally:
         if futures:
@@ -222,6 +313,8 @@ def _submit_and_collect(client, tasks: Sequence[tuple[str, Mapping[str, Any]]], 
                 client.cancel(list(futures), force=True)
             except Exception:  # the client may already be closed
                 log.debug("could not cancel the remaining runs", exc_info=True)
+        for future in surveys.values():
+            future.release()
     if resubmitted:
         log.warning("%d runs were submitted again after a worker or connection was lost", resubmitted)
 

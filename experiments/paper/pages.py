@@ -46,13 +46,14 @@ class Case:
 
 def load_case(scenario: str = "paper", seed: int = 0, methods: Sequence[str] = ("paper", "baseline")) -> Case:
     """Simulate (multibeam off, as in experiments.run, so the DVL and nav records are the same
-    bytes as in the seed table) and fit each method."""
+    bytes as in the seed table; through run_one's simulation cache, so that a seed table run in
+    this process simulates it once) and fit each method."""
     from estimator import fit, method_preset
-    from icesim import simulate
+    from experiments.run import simulated
     from icesim.scenario import load
 
     sc = load(scenario).with_overrides({"multibeam.enabled": False})
-    survey, truth = simulate(sc, seed)
+    survey, truth = simulated((sc.to_toml(), seed))
     return Case(scenario, seed, survey, truth, {m: fit(survey, method_preset(m)) for m in methods})
 
 
