@@ -11,6 +11,7 @@ import dataclasses
 import json
 import logging
 import math
+import sys
 import textwrap
 from collections.abc import Sequence
 
@@ -195,6 +196,4 @@ def _json_ready(checks: dict) -> dict:
 
 
 if __name__ == "__main__":
-    from estimator.commandline import exit_now
-
-    exit_now(main())   # skips the teardown of numba, SciPy, ...: ~0.3 s
+    sys.exit(main())

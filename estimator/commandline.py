@@ -393,21 +393,19 @@ def _message(exc: BaseException) -> str:
 
 def exit_now(code: int | None) -> NoReturn:
     """End a command's process with exit status ``code`` (None: 0) without the interpreter's
-    teardown, for a command's ``if __name__ == "__main__":`` only (never in a library call).
+    teardown: for the ``if __name__ == "__main__":`` of a command that writes no file (its output
+    is stdout and stderr, flushed here, and the log, shut down here), never in a library call.
 
     Python's teardown clears every module and collects what they hold: after a fit (numba,
-    SciPy, trimesh loaded) that takes as long as the fit itself (~0.3 s idle, 1 s on a busy
-    machine). The process's state dies with it anyway, so this does the part that matters: the
-    ``atexit`` handlers (logging's flush among them), and stdout and stderr flushed."""
-    import atexit
-
+    SciPy, trimesh loaded) it takes ~0.3 s idle, ~1 s on a busy machine, as long as the fit
+    itself. The process's state dies with it anyway."""
     try:
-        atexit._run_exitfuncs()   # what sys.exit would run first (handlers flush and close)
+        logging.shutdown()
         sys.stdout.flush()
         sys.stderr.flush()
     except BaseException:  # a broken pipe, say: still end with the command's own status
         pass
-    os._exit(code or 0)
+    os._exit(code or 0)   # os._exit: documented, public (the underscore is historical)
 
 
 def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None,

@@ -84,7 +84,7 @@ def run_study(out: Path, planned: list[tuple[str, dict[str, Any]]], *, workers: 
     skipped), write each run's file atomically as it finishes, return every run file's row in
     ``out``. ``workers``: Dask LocalCluster processes (None: one per core; 0: this process)."""
     from experiments import sweep_exec
-    from experiments.run import json_safe, run_one
+    from experiments.run import SharedSurveys, json_safe, run_one
     from experiments.sweep_store import write_json_atomic
 
     out.mkdir(parents=True, exist_ok=True)
@@ -102,7 +102,7 @@ def run_study(out: Path, planned: list[tuple[str, dict[str, Any]]], *, workers: 
             progress()
 
     sweep_exec.run_all(list(todo.items()), on_done, run_fn=run_one, workers=workers, scheduler=scheduler,
-                       share_surveys=True)
+                       surveys=SharedSurveys)
     return load_rows(out)
 
 

@@ -211,7 +211,7 @@ def run_study(out: Path, seeds: Sequence[int], nees_seeds: Sequence[int] = (), *
     return every run file's row in ``out``. ``workers``: Dask LocalCluster processes (None: one per
     core; 0: this process); ``scheduler``: a running Dask scheduler's address instead."""
     from experiments import sweep_exec
-    from experiments.run import json_safe, run_one
+    from experiments.run import SharedSurveys, json_safe, run_one
     from experiments.sweep_store import write_json_atomic
 
     out.mkdir(parents=True, exist_ok=True)
@@ -233,7 +233,7 @@ def run_study(out: Path, seeds: Sequence[int], nees_seeds: Sequence[int] = (), *
             progress()
 
     sweep_exec.run_all([(key, spec) for key, (_, spec, _) in todo.items()], on_done, run_fn=run_one,
-                       workers=workers, scheduler=scheduler, share_surveys=True)
+                       workers=workers, scheduler=scheduler, surveys=SharedSurveys)
     return load_rows(out)
 
 

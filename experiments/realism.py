@@ -149,7 +149,7 @@ def run_study(out: Path, todo_specs: dict[tuple[str, str, int], dict[str, Any]],
     """Run every spec whose file is missing (all of them without ``resume``) through
     :func:`experiments.sweep_exec.run_all`; each run's file is written atomically as it finishes."""
     from experiments import sweep_exec
-    from experiments.run import json_safe, run_one
+    from experiments.run import SharedSurveys, json_safe, run_one
     from experiments.sweep_store import write_json_atomic
 
     (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -171,7 +171,7 @@ def run_study(out: Path, todo_specs: dict[tuple[str, str, int], dict[str, Any]],
             progress()
 
     sweep_exec.run_all([(key, spec) for key, (_, _, spec, _) in todo.items()], on_done, run_fn=run_one,
-                       workers=workers, scheduler=scheduler, share_surveys=True)
+                       workers=workers, scheduler=scheduler, surveys=SharedSurveys)
 
 
 def report(out: Path, points: Sequence[PlannedPoint], axes: Sequence[Axis], methods: Sequence[str],

@@ -139,6 +139,16 @@ def simulate_survey(key: SurveyKey) -> tuple[Any, Any] | None:
         return None
 
 
+class SharedSurveys:
+    """How run_one's surveys are shared, for the sweep's executor
+    (``experiments.sweep_exec.run_all(..., surveys=SharedSurveys)``): the survey of a spec, its
+    simulation, and its hand-over to a worker's cache."""
+
+    key = staticmethod(survey_key)
+    simulate = staticmethod(simulate_survey)
+    keep = staticmethod(keep_survey)
+
+
 def _flat_overrides(prefix: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
     flat = {}
     for key, value in overrides.items():
@@ -438,4 +448,4 @@ def _main(argv: list[str] | None) -> int:
 if __name__ == "__main__":
     from estimator.commandline import exit_now
 
-    exit_now(main())   # skips the teardown of numba, SciPy, ...: ~0.3 s
+    exit_now(main())   # a run writes no file: skip the teardown of numba, SciPy, ... (~0.3 s)

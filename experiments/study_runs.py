@@ -70,6 +70,7 @@ def execute(out: Path, specs: Sequence[Mapping[str, Any]], *, tool: str, argumen
     :func:`experiments.sweep_store.write_run` as it finishes; write ``OUT/manifest.json`` (the
     tool, its arguments, the code version, the environment). Returns the manifest."""
     from experiments import sweep_exec, sweep_store
+    from experiments.run import SharedSurveys
     from experiments.sweep import run_in_worker
 
     version = sweep_store.code_version()
@@ -94,7 +95,7 @@ def execute(out: Path, specs: Sequence[Mapping[str, Any]], *, tool: str, argumen
 
     shipped = [(key, sweep_store.with_scenario_text(spec, texts)) for key, spec in todo]
     where = sweep_exec.run_all(shipped, on_done, run_fn=run_in_worker, workers=workers,
-                               scheduler=scheduler, version=version, share_surveys=True)
+                               scheduler=scheduler, version=version, surveys=SharedSurveys)
     manifest.update({"finished_at": sweep_store.now(), "computed": len(todo), "execution": where})
     sweep_store.write_manifest(out, manifest)
     return manifest

@@ -106,6 +106,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -196,6 +197,7 @@ def run_sweep(grid: Grid, options: SweepOptions = SweepOptions(), *,
     (:class:`experiments.sweep_exec.CodeVersionMismatch`).
     """
     from experiments import sweep_exec, sweep_store
+    from experiments.run import SharedSurveys
 
     if validate_spec is None:
         from experiments.run import validate_spec
@@ -251,7 +253,8 @@ def run_sweep(grid: Grid, options: SweepOptions = SweepOptions(), *,
     try:
         where = sweep_exec.run_all(shipped, on_done, run_fn=run_fn or run_in_worker,
                                    workers=options.workers, scheduler=options.scheduler,
-                                   version=version, on_lost=on_lost, share_surveys=run_fn is None)
+                                   version=version, on_lost=on_lost,
+                                   surveys=SharedSurveys if run_fn is None else None)
     except ClusterError as exc:  # a worker with other code, or no scheduler: nothing more will run
         manifest.update({"computed": computed, "stopped": str(exc)})
         sweep_store.write_manifest(out, manifest)
@@ -469,6 +472,4 @@ def _final_line(grid: Grid, result: SweepResult, seconds: float, allow_failures:
 
 
 if __name__ == "__main__":
-    from estimator.commandline import exit_now
-
-    exit_now(main())   # skips the teardown of Dask, pandas, ...
+    sys.exit(main())

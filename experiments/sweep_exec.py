@@ -4,8 +4,8 @@ as it completes. Nothing here writes files or prints; the caller's ``on_done`` a
 The function shipped to the workers is :func:`execute`, a module-level function of this small
 module, with the caller's ``run_fn`` (e.g. ``experiments.run.run_one``, pickled by reference): a
 worker imports the run function's module when the first task arrives. This module imports nothing
-of the project at import time (the sweep's store and :mod:`experiments.run` when used), so the
-study modules it serves may import it without a cycle.
+of the project but the sweep's store (the code version), so the study modules it serves may
+import it without a cycle (the run's survey functions come in through ``surveys``).
 
 Two kinds of failure are told apart:
 
@@ -21,11 +21,11 @@ Dask itself already re-runs the tasks of a worker that dies (up to the scheduler
 ``distributed.scheduler.allowed-failures``, default 3); a task that outlives that fails with
 ``KilledWorker`` and is resubmitted here.
 
-Simulate once (``share_surveys``): the runs of one survey (the methods and fit settings of one
-(scenario, overrides, seed), :func:`experiments.run.survey_key`) share one simulation. On Dask
-the survey is one task (:func:`simulate_task`) on which its runs depend: Dask runs them where
-the survey is, or moves the survey (a few MB) to a free worker, and each run puts it into its
-worker's simulation cache (:func:`experiments.run.keep_survey`) before it runs. The surveys are
+Simulate once (``surveys``, e.g. :class:`experiments.run.SharedSurveys`): the runs of one survey
+(the methods and fit settings of one (scenario, overrides, seed), ``surveys.key(spec)``) share
+one simulation. On Dask the survey is one task (:func:`simulate_task`: ``surveys.simulate``) on
+which its runs depend: Dask runs them where the survey is, or moves the survey (a few MB) to a
+free worker, and each run puts it into its worker's simulation cache (``surveys.keep``) first. The surveys are
 prioritised in order of their first run, so a worker finishes the runs of one survey before it
 simulates a later one (few surveys in memory at once), and each is released after its last run.
 In this process, the runs are taken survey by survey.
@@ -43,7 +43,7 @@ import collections
 import functools
 import logging
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from contextlib import ExitStack, contextmanager
 from typing import Any
 
@@ -117,42 +117,38 @@ def execute(run_fn: RunFn, spec: Mapping[str, Any], version: str | None = None) 
     return {"row": row, "wall_seconds": time.perf_counter() - start}
 
 
-def simulate_task(survey: tuple[str, int], version: str | None = None) -> Any:
-    """The task of one shared survey (``share_surveys``): ``(Survey, Truth)``, or None if the
-    simulation raised (each run then simulates it again and fails as its own result). Checks the
-    worker's code version first, as :func:`execute` does."""
+def simulate_task(surveys: Any, survey: Hashable, version: str | None = None) -> Any:
+    """The task of one shared survey: ``surveys.simulate(survey)`` (``(Survey, Truth)``, or None
+    if the simulation raised: each run then simulates it again and fails as its own result).
+    Checks the worker's code version first, as :func:`execute` does."""
     if version is not None and worker_code_version() != version:
         raise CodeVersionMismatch(_worker_address(), worker_code_version(), version)
-    from experiments.run import simulate_survey
-
-    return simulate_survey(survey)
+    return surveys.simulate(survey)
 
 
-def execute_with_survey(run_fn: RunFn, spec: Mapping[str, Any], version: str | None,
-                        survey: tuple[str, int], simulated: Any) -> dict[str, Any]:
+def execute_with_survey(run_fn: RunFn, spec: Mapping[str, Any], version: str | None, surveys: Any,
+                        survey: Hashable, simulated: Any) -> dict[str, Any]:
     """:func:`execute`, after putting the shared survey ``simulated`` (the result of
-    :func:`simulate_task`) into this worker's simulation cache."""
+    :func:`simulate_task`) into this worker's simulation cache (``surveys.keep``)."""
     if simulated is not None:
-        from experiments.run import keep_survey
-
-        keep_survey(survey, simulated)
+        surveys.keep(survey, simulated)
     return execute(run_fn, spec, version)
 
 
-def survey_groups(tasks: Sequence[tuple[str, Mapping[str, Any]]]) -> dict[str, tuple[str, int]]:
-    """``run key -> survey key`` (:func:`experiments.run.survey_key`) of the tasks that simulate
-    a survey; in the order of the tasks."""
-    from experiments.run import survey_key
-
+def survey_groups(tasks: Sequence[tuple[str, Mapping[str, Any]]], surveys: Any) -> dict[str, Hashable]:
+    """``run key -> survey key`` (``surveys.key(spec)``) of the tasks that simulate a survey, in
+    the order of the tasks (None: no grouping)."""
+    if surveys is None:
+        return {}
     out = {}
     for key, spec in tasks:
-        survey = survey_key(spec)
+        survey = surveys.key(spec)
         if survey is not None:
             out[key] = survey
     return out
 
 
-def by_survey(tasks: Sequence[tuple[str, Mapping[str, Any]]], groups: Mapping[str, tuple[str, int]]
+def by_survey(tasks: Sequence[tuple[str, Mapping[str, Any]]], groups: Mapping[str, Hashable]
               ) -> list[tuple[str, Mapping[str, Any]]]:
     """The tasks survey by survey (surveys in the order of their first task, the runs of each in
     their order; a task without a survey stays where its own group would be, alone)."""
@@ -165,7 +161,7 @@ def by_survey(tasks: Sequence[tuple[str, Mapping[str, Any]]], groups: Mapping[st
 def run_all(tasks: Sequence[tuple[str, Mapping[str, Any]]], on_done: OnDone, *, run_fn: RunFn,
             workers: int | None = None, scheduler: str | None = None, version: str | None = None,
             on_lost: OnLost | None = None, resubmits: int = DEFAULT_RESUBMITS,
-            share_surveys: bool = False) -> dict[str, Any]:
+            surveys: Any = None) -> dict[str, Any]:
     """Run every ``(key, spec)`` task and call ``on_done(key, row, wall_seconds)`` as each finishes.
 
     ``scheduler``: address of a running Dask scheduler to attach to. Otherwise a ``LocalCluster``
@@ -173,11 +169,12 @@ def run_all(tasks: Sequence[tuple[str, Mapping[str, Any]]], on_done: OnDone, *, 
     in this process, without Dask. ``version``: the client's code version, checked on every worker
     (:class:`CodeVersionMismatch`). A task lost to the infrastructure is submitted again up to
     ``resubmits`` times, then reported by ``on_lost(key, reason)`` (without ``on_lost``: by
-    ``on_done`` with an error row). ``share_surveys``: ``run_fn`` simulates through
-    :func:`experiments.run.simulated` (``run_one`` does): simulate each survey once for its runs
-    (see the module's docstring). Returns a description of where the runs ran (for the manifest).
+    ``on_done`` with an error row). ``surveys``: how ``run_fn`` simulates (``key``, ``simulate``,
+    ``keep``; :class:`experiments.run.SharedSurveys` for ``run_one``): then each survey is
+    simulated once for its runs (see the module's docstring). Returns a description of where the
+    runs ran (for the manifest).
     """
-    groups = survey_groups(tasks) if share_surveys else {}
+    groups = survey_groups(tasks, surveys)
     if scheduler is None and workers == 0:
         for key, spec in by_survey(tasks, groups):
             result = execute(run_fn, spec)
@@ -211,13 +208,14 @@ def run_all(tasks: Sequence[tuple[str, Mapping[str, Any]]], on_done: OnDone, *, 
         if seen == 0:
             log.info("the scheduler has no workers yet: the runs wait for workers to join (each "
                      "worker's code version is checked at its first run)")
-        _submit_and_collect(client, tasks, on_done, on_lost, run_fn, version, resubmits, groups)
+        _submit_and_collect(client, tasks, on_done, on_lost, run_fn, version, resubmits, surveys, groups)
     return where
 
 
 def _submit_and_collect(client, tasks: Sequence[tuple[str, Mapping[str, Any]]], on_done: OnDone,
                         on_lost: OnLost | None, run_fn: RunFn, version: str | None,
-                        resubmits: int, groups: Mapping[str, tuple[str, int]] | None = None) -> None:
+                        resubmits: int, surveys: Any = None, groups: Mapping[str, Hashable] | None = None
+                        ) -> None:
     import hashlib
 
     from dask.distributed import as_completed
@@ -231,16 +229,16 @@ def _submit_and_collect(client, tasks: Sequence[tuple[str, Mapping[str, Any]]], 
     # shared surveys: a priority per survey (earlier first), the survey's future, its runs left
     priority = {survey: -i for i, survey in enumerate(dict.fromkeys(groups.values()))}
     left = collections.Counter(groups[key] for key in specs if key in groups)
-    surveys: dict[tuple[str, int], Any] = {}
+    simulations: dict[Hashable, Any] = {}
     survey_attempts: collections.Counter = collections.Counter()
 
-    def survey_future(survey: tuple[str, int]):
-        future = surveys.get(survey)
+    def survey_future(survey: Hashable):
+        future = simulations.get(survey)
         if future is None or future.status in ("error", "cancelled", "lost"):   # (again) after a loss
             survey_attempts[survey] += 1
-            name = hashlib.sha256(f"{survey[1]}\0{survey[0]}".encode()).hexdigest()[:16]
-            future = surveys[survey] = client.submit(
-                simulate_task, survey, version, key=f"sweep-survey-{name}-{survey_attempts[survey]}",
+            name = hashlib.sha256(repr(survey).encode()).hexdigest()[:16]
+            future = simulations[survey] = client.submit(
+                simulate_task, surveys, survey, version, key=f"sweep-survey-{name}-{survey_attempts[survey]}",
                 pure=False, priority=priority[survey])
         return future
 
@@ -251,7 +249,7 @@ def _submit_and_collect(client, tasks: Sequence[tuple[str, Mapping[str, Any]]], 
         if survey is None:
             future = client.submit(execute, run_fn, specs[key], version, key=name, pure=False)
         else:
-            future = client.submit(execute_with_survey, run_fn, specs[key], version, survey,
+            future = client.submit(execute_with_survey, run_fn, specs[key], version, surveys, survey,
                                    survey_future(survey), key=name, pure=False, priority=priority[survey])
         futures[future] = key
         pending.add(future)
@@ -260,8 +258,8 @@ def _submit_and_collect(client, tasks: Sequence[tuple[str, Mapping[str, Any]]], 
         survey = groups.get(key)
         if survey is not None:
             left[survey] -= 1
-            if left[survey] == 0 and survey in surveys:
-                surveys.pop(survey).release()
+            if left[survey] == 0 and survey in simulations:
+                simulations.pop(survey).release()
 
     def lose(key: str, reason: str) -> None:
         finished(key)
@@ -313,7 +311,7 @@ def _submit_and_collect(client, tasks: Sequence[tuple[str, Mapping[str, Any]]], 
                 client.cancel(list(futures), force=True)
             except Exception:  # the client may already be closed
                 log.debug("could not cancel the remaining runs", exc_info=True)
-        for future in surveys.values():
+        for future in simulations.values():
             future.release()
     if resubmitted:
         log.warning("%d runs were submitted again after a worker or connection was lost", resubmitted)

@@ -145,7 +145,7 @@ def module_imports(module: str, path: Path, modules: dict[str, Path]) -> tuple[l
     for node in ast.walk(tree):
         if isinstance(node, ast.Attribute) and _private(node.attr):
             owner = dotted(node.value)
-            if owner is not None:
+            if owner is not None and (owner, node.attr) not in PUBLIC_UNDERSCORED:
                 runtime = runtime_of.get(id(node), True)
                 private_uses.append(Import(module, node.lineno, owner, node.attr, runtime))
     return imports, private_uses
@@ -160,6 +160,10 @@ def import_graph(root: Path = ROOT, packages: tuple[str, ...] = PACKAGES):
         imports += found
         uses += private
     return modules, imports, uses
+
+
+# the standard library's documented public names that begin with an underscore
+PUBLIC_UNDERSCORED = {("os", "_exit")}
 
 
 def _private(name: str) -> bool:

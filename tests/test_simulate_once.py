@@ -1,6 +1,6 @@
 """Simulate once: the runs of one survey (methods and fit settings of one scenario, overrides and
 seed) share one simulation, in this process and on Dask (``sweep_exec.run_all(...,
-share_surveys=True)``; :func:`experiments.run.survey_key`, :func:`experiments.run.simulated`).
+surveys=SharedSurveys)``; :func:`experiments.run.survey_key`, :func:`experiments.run.simulated`).
 
 The simulator is replaced by a counter here (the runs' results do not matter, how often a survey
 is simulated does); tests/test_cluster.py checks real sweeps on Dask against ``--workers 0``.
@@ -13,7 +13,7 @@ import pytest
 import icesim
 from experiments import run as run_module
 from experiments import sweep_exec
-from experiments.run import simulated, survey_key
+from experiments.run import SharedSurveys, simulated, survey_key
 
 CALLS: list[tuple[str, int]] = []   # every simulation, by (scenario TOML, seed)
 
@@ -65,7 +65,7 @@ def test_in_this_process_each_survey_is_simulated_once(counted, monkeypatch):
     monkeypatch.setattr(run_module, "SURVEY_CACHE_SIZE", 1)  # grid order would simulate every run
     rows = {}
     sweep_exec.run_all(tasks([0, 1]), lambda key, row, wall: rows.setdefault(key, row), run_fn=fake_run,
-                       workers=0, share_surveys=True)
+                       workers=0, surveys=SharedSurveys)
     assert sorted(seed for _, seed in counted) == [0, 1]
     expected = {f"{m}-{s}": f"survey {s}" for m in ("paper", "baseline", "matched") for s in (0, 1)}
     assert {key: row["survey"] for key, row in rows.items()} == expected
@@ -81,7 +81,7 @@ def test_on_dask_each_survey_is_one_task_that_its_runs_wait_for(counted):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
                                   silence_logs=logging.ERROR) as cluster:
         sweep_exec.run_all(tasks([0, 1, 13, 2]), lambda key, row, wall: rows.setdefault(key, row),
-                           run_fn=fake_run, scheduler=cluster.scheduler_address, share_surveys=True)
+                           run_fn=fake_run, scheduler=cluster.scheduler_address, surveys=SharedSurveys)
     assert len(rows) == 12
     ok = {key: row for key, row in rows.items() if not key.endswith("-13")}
     assert all(row["status"] == "ok" and not row["simulated_here"] for row in ok.values()), ok
@@ -94,9 +94,9 @@ def test_on_dask_each_survey_is_one_task_that_its_runs_wait_for(counted):
 
 def test_tasks_are_taken_survey_by_survey():
     todo = tasks([0, 1])
-    groups = sweep_exec.survey_groups(todo)
+    groups = sweep_exec.survey_groups(todo, SharedSurveys)
     ordered = [key for key, _ in sweep_exec.by_survey(todo, groups)]
     assert ordered == ["paper-0", "baseline-0", "matched-0", "paper-1", "baseline-1", "matched-1"]
     alone = [("file", {"survey": "x.nc", "method": "paper"}), *todo[:2]]
-    assert [key for key, _ in sweep_exec.by_survey(alone, sweep_exec.survey_groups(alone))] == [
-        "file", "paper-0", "paper-1"]
+    groups = sweep_exec.survey_groups(alone, SharedSurveys)
+    assert [key for key, _ in sweep_exec.by_survey(alone, groups)] == ["file", "paper-0", "paper-1"]
