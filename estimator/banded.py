@@ -13,13 +13,20 @@ for ``tbtrs``; on the Kronecker form (m = 11 400, u = 2) 15 columns in ≈ 0.2 m
 (``benchmarks/fit_scaling.py`` times the whole fit). One column runs the same loop without the
 inner one: 0.21 ms for the kernel, as ``tbtrs``. The arithmetic is LAPACK's
 (subtract the known terms, divide by the diagonal) in another order of the sums: the results agree
-to rounding.
+to rounding. One difference: a subnormal result (|x| < 2.3e-308) is flushed to zero. A right-hand
+side with local support (a heading-basis column, a unit vector, a position-spline column of the
+b–P coupling) decays along the band into the subnormal range, where every operation costs a
+microcode assist: the substitutions and every tall product of their results ran ≈ 20× slower
+(20 ms against 1 ms for a 16-column Gram at n = 12 500). The flushed values differ from the exact
+ones by < 2.3e-308 absolute, below what any sum with the O(1) entries they later meet can see.
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
+
+TINY = 2.2250738585072014e-308      # the smallest normal double
 
 
 @numba.njit(cache=True, nogil=True)
@@ -33,7 +40,8 @@ def _forward_rows(lower, b):  # pragma: no cover - compiled
                 b[i, c] -= lij * b[j, c]
         d = lower[0, i]
         for c in range(k):
-            b[i, c] /= d
+            x = b[i, c] / d
+            b[i, c] = x if abs(x) >= TINY else 0.0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -47,7 +55,8 @@ def _backward_rows(lower, b):  # pragma: no cover - compiled
                 b[i, c] -= lji * b[j, c]
         d = lower[0, i]
         for c in range(k):
-            b[i, c] /= d
+            x = b[i, c] / d
+            b[i, c] = x if abs(x) >= TINY else 0.0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -57,7 +66,8 @@ def _forward_vector(lower, b):  # pragma: no cover - compiled
         s = b[i]
         for j in range(max(0, i - u), i):
             s -= lower[i - j, j] * b[j]
-        b[i] = s / lower[0, i]
+        x = s / lower[0, i]
+        b[i] = x if abs(x) >= TINY else 0.0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -68,7 +78,8 @@ def _backward_vector(lower, b):  # pragma: no cover - compiled
         s = b[i]
         for j in range(i + 1, min(m, i + u + 1)):
             s -= lower[j - i, i] * b[j]
-        b[i] = s / lower[0, i]
+        x = s / lower[0, i]
+        b[i] = x if abs(x) >= TINY else 0.0
 
 
 def _solve(kernels, lower: np.ndarray, b: np.ndarray, overwrite: bool) -> np.ndarray:

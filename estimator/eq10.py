@@ -32,6 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.integrate import cumulative_simpson
 
+from estimator import structured_compiled
 from estimator.frames import perp, rotate
 
 if TYPE_CHECKING:
@@ -144,8 +145,16 @@ class Eq10Jacobian:
     def __call__(self, a: np.ndarray, jrg: np.ndarray) -> np.ndarray:
         """∂d̂/∂c (n−1, 2, N) for a, J R g (m, 2) at the pings."""
         values = np.concatenate([a.T.ravel(), jrg.T.ravel()])
-        k = sp.csr_array((self.coef * values[self.src], self.indices, self.indptr), shape=self.shape)
-        return (k @ self.stacked).reshape(-1, 2, self.stacked.shape[1])
+        out = np.empty((self.shape[0], self.stacked.shape[1]))
+        # K's values formed on the fly (no CSR built per heading); SciPy's product, bit for bit
+        structured_compiled.sparse_product(self.indptr, self.indices, self.coef, self.src, values,
+                                           self.stacked, out)
+        return out.reshape(-1, 2, self.stacked.shape[1])
+
+    def sparse(self, a: np.ndarray, jrg: np.ndarray) -> sp.csr_array:
+        """K itself (2(n−1), 2m) for a, J R g (m, 2): the NumPy/SciPy form of :meth:`__call__`."""
+        values = np.concatenate([a.T.ravel(), jrg.T.ravel()])
+        return sp.csr_array((self.coef * values[self.src], self.indices, self.indptr), shape=self.shape)
 
 
 def displacements(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray, eq10: str,

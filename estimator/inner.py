@@ -363,7 +363,7 @@ def _structured_solution(st: structured.Structure, heading: structured.Heading, 
                          refine: bool) -> InnerSolution:
     if not np.all(np.isfinite(x)):
         raise EstimatorError("inner least squares gave a non-finite solution; the problem is singular")
-    res = st.apply(heading, x) - heading.stacked_y()
+    res = heading.subtract_y(st.apply(heading, x))                # √w (A x − y)
     rows = heading.row_slices
     costs = {name: float(np.einsum("i,i->", res[s], res[s])) for name, s in rows.items()}
     n = st.n

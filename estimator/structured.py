@@ -87,7 +87,7 @@ class Structure:
         self.basis = problem.basis.toarray()                     # B(t_i), (n, N_x), Eq. 2
         self.dbasis = problem.dbasis.toarray()                   # Ḃ(t_i), Eq. 4
         self.basis_sp, self.dbasis_sp = sp.csr_array(problem.basis), sp.csr_array(problem.dbasis)
-        self._basis_t = self._dbasis_t = None
+        self._basis_t = self._dbasis_t = self._y_fixed = None
         self.w1 = _weights(problem.w1, n)
         self.sw1 = np.sqrt(self.w1)
         self.pos = np.asarray(problem.pos_ned_m, dtype=np.float64)     # x̂ (Eq. 6)
@@ -208,6 +208,14 @@ class Structure:
         if self._ab_const is None:
             self._ab_const = _band_template(self._m_coo, self.iperm)
         return self._ab_const
+
+    @property
+    def y_fixed(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The whitened right-hand sides of A1 and A2, √w1 x̂ and √w2 ẋ̂ (raveled; heading-free)."""
+        if self._y_fixed is None:
+            self._y_fixed = ((self.sw1[:, None] * self.pos).ravel(),
+                             (self.sw2[:, None] * self.vel).ravel() if self.has_a2 else None)
+        return self._y_fixed
 
     @property
     def basis_t(self) -> sp.csr_array:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve, cholesky_banded
 
-from estimator import banded
+from estimator import banded, structured_compiled
 from estimator.errors import EstimatorError
 
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -105,8 +105,9 @@ class Heading:
         # (Woodbury). With W = L⁻¹C the Schur complement of P is S = D − Wᵀ Q W
         # = D − WᵀW + (VᵀW)ᵀ K (VᵀW): one forward substitution of all columns F = [V, W] of
         # L⁻¹ [U, C] and one Gram FᵀF; Q W itself is never needed (see :meth:`solve`).
-        self.fw = banded.forward(self.chol, self._coupling(), overwrite=True)   # L⁻¹ [U, C], RCM order
         self.a5 = a5 = 2 if st.has_a5 else 0
+        self.fw = self._coupling_forward(self.chol, 2 * st.n, a5,        # L⁻¹ [U, C], RCM order
+                                         structured_compiled.coupling_forward)
         self.v = self.fw[:, :a5] if a5 else None
         self.w = self.fw[:, a5:]                                 # L⁻¹ C
         self._eliminate(tall_t_matmul(self.fw, self.fw))
@@ -144,6 +145,18 @@ class Heading:
             rhs_b[1:] += wd
             rhs_b[:-1] -= wd
         self.rhs = np.concatenate([rhs_b.ravel(), st.rhs_p])
+
+    def _coupling_forward(self, lower: np.ndarray, rows: int, lead: int, kernel) -> np.ndarray:
+        """L⁻¹ [U, C] (rows = 2n, lead = a5, ``kernel`` = ``coupling_forward``) or the Kronecker
+        form's F_s (n, 1 with A5, ``coupling_forward_s``) for the banded factor ``lower``: each row
+        of the coupling is built inside the substitution, in one compiled pass
+        (:mod:`estimator.structured_compiled`; bit for bit ``banded.forward(lower, _coupling())``)."""
+        st = self.st
+        o = st.order
+        out = np.empty((rows, lead + 2 * st.nc))
+        kernel(lower, st.w1_basis_o, st.w2_dbasis_o if st.has_a2 else st.w1_basis_o, self.cos[o],
+               self.sin[o], self.rate[o], st.sw5 if st.has_a5 else 0.0, lead, st.has_a2, out)
+        return out
 
     def _coupling(self) -> np.ndarray:
         """[U, C] in the RCM sounding order q (sounding i = order[q]), shape (2n, 2 + 2 N_x).
@@ -251,6 +264,19 @@ class Heading:
         if st.has_a5:
             out.append(np.zeros(2))
         return np.concatenate(out)
+
+    def subtract_y(self, ax: np.ndarray) -> np.ndarray:
+        """A x − √w y in place, for ``ax`` = whitened A x over all rows (A1..A5): as
+        ``ax - stacked_y()``, bit for bit, without stacking y (its heading-free A1 and A2 parts are
+        the structure's, the A4 and A5 rows' are zero)."""
+        st = self.st
+        rows = self.row_slices
+        ax[rows["A1"]] -= st.y_fixed[0]
+        if st.has_a2:
+            ax[rows["A2"]] -= st.y_fixed[1]
+        if st.has_a3:
+            ax[rows["A3"]] -= (st.sw3[:, None] * self.disp).ravel()
+        return ax
 
     def normal_abs_colsum(self) -> np.ndarray:
         """Column sums of |AᵀWA| over A1..A4 plus those of A5ᵀA5 (as ``inner.condition_estimate``)."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import LinAlgError, cholesky_banded
 
-from estimator import banded
+from estimator import banded, structured_compiled
 from estimator.structured_heading import (
     Heading,
     NotBanded,
@@ -64,7 +64,8 @@ class KroneckerHeading(Heading):
         except LinAlgError as exc:
             raise NotBanded(f"banded Cholesky failed ({exc})") from exc
         self.a5 = 2 if st.has_a5 else 0
-        self.fs = banded.forward(self.chol_s, self._coupling_s(), overwrite=True)   # F_s, RCM order
+        self.fs = self._coupling_forward(self.chol_s, st.n, self.a5 // 2,    # F_s, RCM order
+                                         structured_compiled.coupling_forward_s)
         gs = tall_t_matmul(self.fs, self.fs)
         e = st.expand
         self._eliminate(e[0].T @ gs @ e[0] + e[1].T @ gs @ e[1])       # FᵀF = Σ_a E[a]ᵀ F_sᵀF_s E[a]
