@@ -17,6 +17,7 @@ coupling kernels flush subnormal results (|x| < 2.3e-308) to zero, which the Num
 from __future__ import annotations
 
 import numba
+import numpy as np
 
 from estimator.banded import TINY  # the smallest normal double (subnormals: see estimator.banded)
 
@@ -103,3 +104,78 @@ def sparse_product(indptr, indices, coef, src, values, dense, out):  # pragma: n
             col = indices[jj]
             for c in range(k):
                 out[i, c] += a * dense[col, c]
+
+
+@numba.njit(cache=True, nogil=True)
+def normal_terms(cs, sn, b, w1, w2, rate, r1, r2, has_a1, has_a2, beta, dbeta, w3, ddisp, has_a3,
+                 vec, gram_weight, rhs_b, w3d):  # pragma: no cover - compiled
+    """The per-sounding terms of :func:`estimator.varpro.heading_normal_equations` in one pass.
+
+    Fills ``vec`` (9, n, 2) with R b, J R b, hu, hv, du, dv, p1, p2, p3, ``gram_weight`` (n,),
+    ``rhs_b`` (n, 2, k) = (hu + du) ⊗ β + (hv + dv) ⊗ β̇ with A3's differences of
+    ``w3d`` = w3 ∂d̂/∂c (n − 1, 2, k), each element by the NumPy form's operations in its order
+    (its zero-initialised sums as 0.0 + x). ``r1``, ``r2`` (n, 2): the A1, A2 residuals (unused
+    without them); ``w1``, ``w2`` (n,), ``w3`` (n − 1,) the row weights (Eqs. 12–14)."""
+    n, k = beta.shape
+    if has_a3:
+        for i in range(n - 1):
+            for e in range(2):
+                for j in range(k):
+                    w3d[i, e, j] = w3[i] * ddisp[i, e, j]
+    for i in range(n):
+        c, s = cs[i], sn[i]
+        b0, b1 = b[i, 0], b[i, 1]
+        rb0 = c * b0 - s * b1
+        rb1 = s * b0 + c * b1
+        jrb0, jrb1 = -rb1, rb0
+        jb0, jb1 = -b1, b0
+        bb = b0 * b0 + b1 * b1
+        hu0 = hu1 = hv0 = hv1 = du0 = du1 = dv0 = dv1 = 0.0
+        p10 = p11 = p20 = p21 = p30 = p31 = 0.0
+        gw = 0.0
+        if has_a1:                                                      # Eq. 12
+            w = w1[i]
+            x0, x1 = r1[i, 0], r1[i, 1]
+            hu0 = 0.0 + w * jb0
+            hu1 = 0.0 + w * jb1
+            sw = np.sqrt(w)
+            du0 = 0.0 + sw * (c * x1 - s * x0)
+            du1 = 0.0 + sw * (-c * x0 - s * x1)
+            p10, p11 = w * jrb0, w * jrb1
+            gw = 0.0 + w * bb
+        if has_a2:                                                      # Eq. 13
+            w = w2[i]
+            q = rate[i]
+            s2 = np.sqrt(w)
+            x0, x1 = r2[i, 0], r2[i, 1]
+            wq = w * q
+            wqq = wq * q
+            hu0 = hu0 + wqq * jb0
+            hu1 = hu1 + wqq * jb1
+            hv0, hv1 = wq * b0, wq * b1
+            s2q = s2 * q
+            du0 = du0 - s2q * (c * x0 + s * x1)
+            du1 = du1 - s2q * (c * x1 - s * x0)
+            dv0 = s2 * (c * x1 - s * x0)
+            dv1 = s2 * (-c * x0 - s * x1)
+            p20, p21 = w * jrb0, w * jrb1
+            p30, p31 = -wq * rb0, -wq * rb1
+            gw = gw + wqq * bb
+        vals = (rb0, rb1, jrb0, jrb1, hu0, hu1, hv0, hv1, du0, du1, dv0, dv1, p10, p11, p20, p21,
+                p30, p31)
+        for m in range(9):
+            vec[m, i, 0] = vals[2 * m]
+            vec[m, i, 1] = vals[2 * m + 1]
+        gram_weight[i] = gw
+        for e in range(2):
+            a = (hu0 + du0) if e == 0 else (hu1 + du1)
+            d = (hv0 + dv0) if e == 0 else (hv1 + dv1)
+            for j in range(k):
+                x = a * beta[i, j]
+                x = x + d * dbeta[i, j]
+                if has_a3:
+                    if i >= 1:
+                        x = x - w3d[i - 1, e, j]
+                    if i <= n - 2:
+                        x = x + w3d[i, e, j]
+                rhs_b[i, e, j] = x

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator import inner
+from estimator import inner, structured_compiled
 
 
 def _rjt_t(cs: np.ndarray, sn: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -86,6 +86,13 @@ def heading_jacobian(problem: inner.InnerProblem, sol: inner.InnerSolution, psi_
     return g - sol.apply_matrix(z)
 
 
+_NONE, _NONE2, _NONE3 = np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2, 0))   # absent objectives' inputs
+
+
+def _row_weights(w, size: int) -> np.ndarray:
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(w, dtype=np.float64), (size,)))
+
+
 def _dense_bases(problem: inner.InnerProblem) -> tuple[np.ndarray, np.ndarray]:
     """B(t_i) and Ḃ(t_i) (n, N_x) as dense arrays: the structured path's, else built here."""
     st = inner.structure(problem)
@@ -120,59 +127,43 @@ def heading_normal_equations(problem: inner.InnerProblem, sol: inner.InnerSoluti
     k = basis_psi.shape[1]
     cs, sn = np.cos(psi_rad), np.sin(psi_rad)
     b = sol.sounding_b_m
-    b0, b1 = b[:, 0], b[:, 1]
-    rb = np.column_stack([cs * b0 - sn * b1, sn * b0 + cs * b1])        # R b
-    jrb = np.column_stack([-rb[:, 1], rb[:, 0]])                        # J R b = R J b
-    jb = np.column_stack([-b1, b0])                                     # J b
-    bb = b0 * b0 + b1 * b1                                              # |b|² = |J R b|²
     beta, dbeta = basis_psi, dbasis_psi
-    gtr = _gtr(problem, sol, rb, jrb, rate_rad_s, beta, dbeta, ddisp)
     # per-sounding 2-vectors: the b-rows of H are hu ⊗ β + hv ⊗ β̇ (+ A3's differences), of D
-    # du ⊗ β + dv ⊗ β̇; the P-rows of H are Σ_i B_i ⊗ (p1_i ⊗ β_i) + Ḃ_i ⊗ (p2_i ⊗ β̇_i + p3_i ⊗ β_i)
-    hu = np.zeros((n, 2))
-    hv, du, dv, p1, p2, p3 = hu.copy(), hu.copy(), hu.copy(), hu.copy(), hu.copy(), hu.copy()
-    gram_weight = np.zeros(n)                 # GᵀG = βᵀ diag(.) β + β̇ᵀ diag(w2 |b|²) β̇ (+ A3)
-    gtg = np.zeros((k, k))
-    if "A1" in rows:                                                    # Eq. 12
-        w1 = np.broadcast_to(np.asarray(problem.w1, dtype=np.float64), (n,))
-        r1 = sol.residual[rows["A1"]].reshape(n, 2)
-        hu += w1[:, None] * jb
-        du += np.sqrt(w1)[:, None] * _rjt_t(cs, sn, r1)
-        p1 = w1[:, None] * jrb
-        gram_weight += w1 * bb
-    if "A2" in rows:                                                    # Eq. 13
-        w2 = np.broadcast_to(np.asarray(problem.w2, dtype=np.float64), (n,))
-        s2 = np.sqrt(w2)
-        q = rate_rad_s
-        r2 = sol.residual[rows["A2"]].reshape(n, 2)
-        hu += (w2 * q * q)[:, None] * jb
-        hv = (w2 * q)[:, None] * b
-        rt_r2 = np.column_stack([cs * r2[:, 0] + sn * r2[:, 1], cs * r2[:, 1] - sn * r2[:, 0]])  # Rᵀ r
-        du -= (s2 * q)[:, None] * rt_r2
-        dv = s2[:, None] * _rjt_t(cs, sn, r2)
-        p2 = w2[:, None] * jrb
-        p3 = -(w2 * q)[:, None] * rb
-        gram_weight += w2 * q * q * bb
-        gtg += _gram(w2 * bb, dbeta)
-    gtg += _gram(gram_weight, beta)
-    # the solve's right-hand side H + D, written in place: b-rows, then P-rows
+    # du ⊗ β + dv ⊗ β̇; the P-rows of H are Σ_i B_i ⊗ (p1_i ⊗ β_i) + Ḃ_i ⊗ (p2_i ⊗ β̇_i + p3_i ⊗ β_i);
+    # GᵀG = βᵀ diag(gram_weight) β + β̇ᵀ diag(w2 |b|²) β̇ (+ A3). One compiled pass over the soundings
+    # (estimator.structured_compiled.normal_terms; NumPy's operations, in order) gives them and the
+    # solve's right-hand side H + D, written in place: b-rows, then P-rows
+    a1, a2 = "A1" in rows, "A2" in rows
+    a3 = "A3" in rows and ddisp is not None
+    w1 = _row_weights(problem.w1, n) if a1 else _NONE
+    w2 = _row_weights(problem.w2, n) if a2 else _NONE
+    w3 = _row_weights(problem.w3, n - 1) if a3 else _NONE
+    vec = np.empty((9, n, 2))
+    gram_weight = np.empty(n)
     nb = 2 * n
     rhs = np.empty((nb + 2 * problem.n_ctrl, k))
     rhs_b = rhs[:nb].reshape(n, 2, k)
-    np.multiply((hu + du)[:, :, None], beta[:, None, :], out=rhs_b)
-    rhs_b += (hv + dv)[:, :, None] * dbeta[:, None, :]
+    w3d = np.empty(ddisp.shape) if a3 else _NONE3
+    structured_compiled.normal_terms(
+        cs, sn, np.ascontiguousarray(b), w1, w2, np.ascontiguousarray(rate_rad_s, dtype=np.float64),
+        sol.residual[rows["A1"]].reshape(n, 2) if a1 else _NONE2,
+        sol.residual[rows["A2"]].reshape(n, 2) if a2 else _NONE2, a1, a2,
+        np.ascontiguousarray(beta), np.ascontiguousarray(dbeta), w3,
+        np.ascontiguousarray(ddisp) if a3 else _NONE3, a3, vec, gram_weight, rhs_b, w3d)
+    rb, jrb, hu, hv, du, dv, p1, p2, p3 = vec
+    gtr = _gtr(problem, sol, rb, jrb, rate_rad_s, beta, dbeta, ddisp)
+    gtg = np.zeros((k, k))
+    if a2:                                                              # Eq. 13
+        gtg += _gram(w2 * (b[:, 0] * b[:, 0] + b[:, 1] * b[:, 1]), dbeta)
+    gtg += _gram(gram_weight, beta)
     # P-rows, component e: (B ⊙ p1_e + Ḃ ⊙ p3_e)ᵀ β + (Ḃ ⊙ p2_e)ᵀ β̇, with the dense bases (n, N_x)
     basis, dbasis = _dense_bases(problem)
     xp = rhs[nb:].reshape(-1, 2, k)
     for e in (0, 1):
         xp[:, e] = (basis * p1[:, e:e + 1] + dbasis * p3[:, e:e + 1]).T @ beta
         xp[:, e] += (dbasis * p2[:, e:e + 1]).T @ dbeta
-    a3 = "A3" in rows and ddisp is not None
     if a3:                                                              # Eq. 14
-        w3 = np.broadcast_to(np.asarray(problem.w3, dtype=np.float64), (n - 1,))
-        w3d = w3[:, None, None] * ddisp
-        rhs_b[1:] -= w3d                # Aᵀ of G_A3 = −s3 ∂d̂: −w3 ∂d̂ at b_i, +w3 ∂d̂ at b_{i−1}
-        rhs_b[:-1] += w3d
+        # Aᵀ of G_A3 = −s3 ∂d̂ (in rhs_b above): −w3 ∂d̂ at b_i, +w3 ∂d̂ at b_{i−1}
         flat3 = ddisp.reshape(-1, k)
         gtg += w3d.reshape(flat3.shape).T @ flat3
     z = sol.solve_normal(rhs)
