@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from estimator import auto, calibration, dvl_screen, inner, robust_inputs, uncertainty
+from estimator import auto, calibration, dvl_screen, inner, robust_inputs, uncertainty, variance_passes
 from estimator.blas_threads import single_blas_thread
 from estimator.config import FitConfig, method_preset
 from estimator.errors import EstimatorError
@@ -137,8 +137,10 @@ def _with_report(est: Estimate, report: SourceReport | None) -> Estimate:
 
 
 def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
-         dvl_tau_s: float | None = None) -> Fitted:
+         dvl_tau_s: float | None = None, summary: bool = False) -> Fitted:
     """The fit; ``dvl_tau_s``: the DVL noise correlation time (s) for ``weights.correlated_noise``.
+    ``summary``: a variance pass or pilot fit, which returns a :class:`~estimator.variance_passes.
+    PassSummary` in place of the Estimate (with a heading search; a given heading still builds one).
 
     The survey states no correlation time of its DVL noise (a datasheet does not), so with
     ``weights.correlated_noise`` it is measured on the fit's own A2 residuals
@@ -153,11 +155,12 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
     config = resolve_pair_source(config, survey, pairs)
     sigma = config.weights.scheme == "sigma"
     if sigma and config.weights.variance_iterations > 0:
-        return _fit_variance_components(survey, config, pairs, start, heading, pair_source)
+        return variance_passes.fit_variance_components(survey, config, pairs, start, heading,
+                                                       pair_source, _fit)
     if sigma and config.weights.correlated_noise and dvl_tau_s is None:
         pilot, _ = _fit(survey, config.replace(**{"weights.correlated_noise": False,
                                                    "uncertainty.covariance": False}),
-                        pairs, heading, pair_source)
+                        pairs, heading, pair_source, summary=True)
         dvl_tau_s = pilot.diagnostics["dvl_correlation_s"]
     if heading is not None:
         return _fit_known_heading(survey, config, pairs, heading, start, pair_source, dvl_tau_s)
@@ -208,6 +211,8 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
         warnings.append(f"outer loop ({config.search.method}) did not converge: {result.message}")
     sol, _ = search.evaluate(result.c_free, refine=True)
     heading_c = search.full(result.c_free)
+    if summary:     # what the next variance pass reads: no Estimate (estimator.variance_passes)
+        return variance_passes.PassSummary.of(sol, obs, weights, heading_c), prep.pair_report
     cov = None
     if config.uncertainty.covariance:
         if config.uncertainty.samples > 0:
@@ -294,52 +299,6 @@ def _irls(obs, config: FitConfig, problem, search, result):
     notes.append(f"robust loss {config.robust.loss}: {passes} IRLS passes")
     result = dataclasses.replace(result, inner_solves=solves)
     return problem, search, result, flags, notes
-
-
-def _fit_variance_components(survey: Survey, config: FitConfig, pairs, start: float,
-                             heading=None, pair_source: PairSource | None = None) -> Fitted:
-    """Variance-component estimation for the inertial objectives A1 and A2.
-
-    The INS error after back-smoothing is smooth, and the part of it that the position spline can
-    follow is absorbed by x_b(t) without harming the map (x̂ and ẋ̂ err consistently, Eqs. 6, 8).
-    So the stated drift says little about the error A1 and A2 actually see. Each pass sets the σ of
-    A1 (and A2) that the config leaves ``None`` to σ̂² = (residual sum of squares) / (rows − spline
-    dof) of the previous fit, then refits: a simplified variance-component estimate (no redundancy
-    numbers, a fixed number of passes, so not iterated to its fixed point). The DVL σ's stay as
-    stated, since they come from the sensor's specification.
-
-    The INS residuals are not white (the fit reports their integrated autocorrelation time as
-    ``diagnostics["residual_correlation_s"]``). Inflating σ̂ by √(τ/Δt) to match the information of
-    one row per correlation time was tried for the ``full`` preset and doubled its map error on the
-    paper surveys (0.45 → 0.71 m, seeds 0–2), so σ̂ is used as estimated.
-    """
-    # the last pass computes the covariance. With weights.correlated_noise the first pass runs
-    # without the inflation, and each later pass inflates by the DVL noise correlation time that the
-    # previous pass's A2 residuals show (see _fit)
-    base = config.replace(**{"weights.variance_iterations": 0, "uncertainty.covariance": False})
-    correlated = config.weights.correlated_noise
-    est, report = _fit(survey, base.replace(**{"weights.correlated_noise": False}), pairs, heading,
-                       pair_source)
-    n_rows = 2 * est.n
-    dof = max(n_rows - 2 * est.position_control_m.shape[0], 1)
-    for index in range(config.weights.variance_iterations):
-        sig = est.diagnostics["sigmas"]
-        updates = {}
-        if config.weights.sigma_position_m is None:
-            updates["weights.sigma_position_m"] = float(sig["sigma_position_m"]
-                                                        * np.sqrt(est.costs["A1"] / dof))
-        if config.weights.sigma_velocity_m_s is None and "A2" in config.objectives:
-            updates["weights.sigma_velocity_m_s"] = float(sig["sigma_velocity_m_s"]
-                                                          * np.sqrt(est.costs["A2"] / max(n_rows, 1)))
-        updates = {k: max(v, 1e-6) for k, v in updates.items()}
-        last = index == config.weights.variance_iterations - 1
-        covariance = config.uncertainty.covariance if last else False
-        tau = est.diagnostics["dvl_correlation_s"] if correlated else None
-        est, report = _fit(survey, base.replace(**updates, **{"uncertainty.covariance": covariance}),
-                           pairs, heading, pair_source, tau)
-    est.diagnostics["variance_iterations"] = config.weights.variance_iterations
-    est.diagnostics["fit_seconds"] = time.perf_counter() - start
-    return dataclasses.replace(est, config=config), report
 
 
 def _pair_rows(loop: LoopPairs | None, weights) -> dict:
