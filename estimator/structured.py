@@ -61,16 +61,39 @@ def _basis_mul_t(basis_t: sp.csr_array, r: np.ndarray) -> np.ndarray:
     return (basis_t @ np.ascontiguousarray(r).reshape(n, 2 * k)).reshape(-1, 2, k)
 
 
-def _band_template(coo: tuple[np.ndarray, np.ndarray, np.ndarray], inv: np.ndarray) -> np.ndarray:
+def _band_template(coo: tuple[np.ndarray, np.ndarray, np.ndarray], inv: np.ndarray,
+                   key: tuple | None = None) -> np.ndarray:
     """The symmetric matrix of COO triplets (row, col, value; duplicates summed) under the order
-    ``inv`` (unknown i goes to position inv[i]), in LAPACK lower band storage (u + 1, m)."""
+    ``inv`` (unknown i goes to position inv[i]), in LAPACK lower band storage (u + 1, m).
+    ``key``: names the pattern (rows, cols, inv) for :data:`_PATTERNS`, whose bins it then reuses."""
     row, col, val = coo
-    m = inv.size
-    pr, pc = inv[row], inv[col]
-    low = pr >= pc
-    off, pc_low = pr[low] - pc[low], pc[low]
-    u = int(off.max())
-    return np.bincount(off * m + pc_low, weights=val[low], minlength=(u + 1) * m).reshape(u + 1, m)
+    cached = _PATTERNS.get(key) if key is not None else None
+    if cached is None:
+        m = inv.size
+        pr, pc = inv[row], inv[col]
+        low = pr >= pc
+        off, pc_low = pr[low] - pc[low], pc[low]
+        u = int(off.max())
+        cached = (off * m + pc_low, low, u, m)
+        for a in cached[:2]:
+            a.setflags(write=False)
+        if key is not None:
+            _remember(key, cached)
+    bins, low, u, m = cached
+    return np.bincount(bins, weights=val[low], minlength=(u + 1) * m).reshape(u + 1, m)
+
+
+# The heading-free pattern of the problems of one survey (the sounding chain and the loop pairs) is
+# the same in every variance pass and refit, only its weights change: its RCM order and band bins,
+# by pattern key (n, A3, pair indices), for the last few patterns seen
+_PATTERNS: dict = {}
+_PATTERN_SLOTS = 16
+
+
+def _remember(key: tuple, value) -> None:
+    if len(_PATTERNS) >= _PATTERN_SLOTS:
+        _PATTERNS.pop(next(iter(_PATTERNS)))                 # the oldest
+    _PATTERNS[key] = value
 
 
 class Structure:
@@ -172,24 +195,34 @@ class Structure:
                          (problem.pair_j, problem.pair_j + 1)):
                 rows.append(a)
                 cols.append(b)
-        r, c = np.concatenate(rows), np.concatenate(cols)
-        natural = int(np.abs(r - c).max()) if r.size else 0
-        band = natural
-        if self.has_a4:   # without pairs M is a chain (or diagonal): the natural order is optimal
-            graph = sp.csr_matrix((np.ones(r.size), (r, c)), shape=(n, n))
-            graph = graph + graph.T
-            order = reverse_cuthill_mckee(graph, symmetric_mode=True).astype(np.int64)
-            inv = np.empty(n, dtype=np.int64)
-            inv[order] = np.arange(n)
-            band = int(np.abs(inv[r] - inv[c]).max()) if r.size else 0
-        if natural <= band:                                       # e.g. the pure chain
-            order, inv, band = np.arange(n), np.arange(n), natural
-        perm = (2 * order[:, None] + np.arange(2)).ravel()        # interleaved north/east kept
-        iperm = (2 * inv[:, None] + np.arange(2)).ravel()
-        self.order, self.perm, self.iperm = order, perm, iperm
+        pairs = (np.asarray(problem.pair_k, dtype=np.int64), np.asarray(problem.pair_j, dtype=np.int64))
+        pattern = ("order", n, self.has_a3, self.has_a4 and pairs[0].size,
+                   self.has_a4 and pairs[0].tobytes() + pairs[1].tobytes())
+        known = _PATTERNS.get(pattern)
+        if known is None:
+            r, c = np.concatenate(rows), np.concatenate(cols)
+            natural = int(np.abs(r - c).max()) if r.size else 0
+            band = natural
+            if self.has_a4:   # without pairs M is a chain (or diagonal): the natural order is optimal
+                graph = sp.csr_matrix((np.ones(r.size), (r, c)), shape=(n, n))
+                graph = graph + graph.T
+                order = reverse_cuthill_mckee(graph, symmetric_mode=True).astype(np.int64)
+                inv = np.empty(n, dtype=np.int64)
+                inv[order] = np.arange(n)
+                band = int(np.abs(inv[r] - inv[c]).max()) if r.size else 0
+            if natural <= band:                                       # e.g. the pure chain
+                order, inv, band = np.arange(n), np.arange(n), natural
+            perm = (2 * order[:, None] + np.arange(2)).ravel()        # interleaved north/east kept
+            iperm = (2 * inv[:, None] + np.arange(2)).ravel()
+            known = (order, inv, perm, iperm)
+            for a in known:                  # shared by every structure of this pattern
+                a.setflags(write=False)
+            _remember(pattern, known)
+        self.order, inv, self.perm, self.iperm = known
+        self._pattern = pattern
         self._ab_const = self.ab_const_s = None
         if self.kronecker:                   # M_s's template; M's (u = 2 u_s) only on request
-            self.ab_const_s = _band_template(self._ms_coo, inv)
+            self.ab_const_s = _band_template(self._ms_coo, inv, ("M_s", *pattern))
             u = 2 * (self.ab_const_s.shape[0] - 1)
             self.expand = expansion(self.nc, self.has_a5)
         else:
@@ -198,15 +231,15 @@ class Structure:
             raise NotBanded(f"half-bandwidth {u} > {MAX_BANDWIDTH}")
         self.bandwidth = u
         # the b–P coupling's heading-free factors in RCM sounding order (n, N_x)
-        self.w1_basis_o = (self.w1[:, None] * self.basis)[order]
+        self.w1_basis_o = (self.w1[:, None] * self.basis)[self.order]
         if self.has_a2:
-            self.w2_dbasis_o = (self.w2[:, None] * self.dbasis)[order]
+            self.w2_dbasis_o = (self.w2[:, None] * self.dbasis)[self.order]
 
     @property
     def ab_const(self) -> np.ndarray:
         """M's heading-free entries (A1, A3, A4) in LAPACK lower band storage, RCM order (2n)."""
         if self._ab_const is None:
-            self._ab_const = _band_template(self._m_coo, self.iperm)
+            self._ab_const = _band_template(self._m_coo, self.iperm, ("M", *self._pattern))
         return self._ab_const
 
     @property
