@@ -223,8 +223,10 @@ class Heading:
         nb = 2 * self.st.n
         t = self._fwd(rhs[:nb])
         y, x_p = self._small_solve(tall_t_matmul(self.fw, t), rhs[nb:])
-        x_b = self._bwd(t - tall_matmul(self.fw, y))
-        out = np.concatenate([x_b, x_p], axis=0)
+        t -= tall_matmul(self.fw, y)                     # in place: t is this solve's own
+        out = np.empty((nb + x_p.shape[0], t.shape[1]))
+        out[:nb][self.st.perm] = banded.backward(self.chol, t, overwrite=True)   # L⁻ᵀ, original order
+        out[nb:] = x_p
         return out[:, 0] if vec else out
 
     def _small_solve(self, ft: np.ndarray, rhs_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -121,8 +121,9 @@ class KroneckerHeading(Heading):
         e = self.st.expand
         y, x_p = self._small_solve(e[0].T @ gt[:, :k] + e[1].T @ gt[:, k:], rhs[2 * n:])
         t -= tall_matmul(self.fs, np.concatenate([e[0] @ y, e[1] @ y], axis=1))  # t − F y
-        x_b = self._from_s(banded.backward(self.chol_s, t, overwrite=True), False)
-        out = np.concatenate([x_b, x_p], axis=0)
+        out = np.empty((2 * n + x_p.shape[0], k))
+        out[:2 * n].reshape(n, -1)[self.st.order] = banded.backward(self.chol_s, t, overwrite=True)
+        out[2 * n:] = x_p
         return out[:, 0] if vec else out
 
     @property
