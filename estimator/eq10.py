@@ -144,7 +144,10 @@ class Eq10Jacobian:
 
     def __call__(self, a: np.ndarray, jrg: np.ndarray) -> np.ndarray:
         """∂d̂/∂c (n−1, 2, N) for a, J R g (m, 2) at the pings."""
-        values = np.concatenate([a.T.ravel(), jrg.T.ravel()])
+        return self.of_values(np.concatenate([a.T.ravel(), jrg.T.ravel()]))
+
+    def of_values(self, values: np.ndarray) -> np.ndarray:
+        """∂d̂/∂c (n−1, 2, N) for the per-ping values [a_x, a_y, (JRg)_x, (JRg)_y] (4m,)."""
         out = np.empty((self.shape[0], self.stacked.shape[1]))
         # K's values formed on the fly (no CSR built per heading); SciPy's product, bit for bit
         structured_compiled.sparse_product(self.indptr, self.indices, self.coef, self.src, values,
@@ -189,6 +192,15 @@ def displacements(obs: Observations, psi_ping: np.ndarray, rate_ping: np.ndarray
     # corrected Eq. 10: integrand R_bI R_Iv (−u) + ψ̇ J R_bI R_Iv r at every ping
     neg_psi = -psi_ping
     c, s = np.cos(neg_psi), np.sin(neg_psi)
+    if want_jac and jacobian is not None and integrator is not None:
+        # the search's path: q, the lever and ∂d̂/∂c's per-ping values in one compiled pass
+        m = c.size
+        q, rg, values = np.empty((m, 2)), np.empty((m, 2)), np.empty(4 * m)
+        structured_compiled.eq10_pings(c, s, np.ascontiguousarray(obs.neg_u_ned_ping),
+                                       np.ascontiguousarray(g),
+                                       np.ascontiguousarray(rate_ping, dtype=np.float64), q, rg, values)
+        lever = rg[sel]
+        return integrator @ q + lever[1:] - lever[:-1], jacobian.of_values(values)
     rw, rg, q = integrand_rows(c, s, obs.neg_u_ned_ping, g, rate_ping)
     jrg = perp(rg)
     lever = rg[sel]

@@ -11,7 +11,10 @@ coupling kernels flush subnormal results (|x| < 2.3e-308) to zero, which the Num
 - :func:`coupling_forward` / :func:`coupling_forward_s`: the b–P coupling [U, C] (Eqs. 12, 13, 16)
   built row by row inside the forward substitution L⁻¹[U, C] (:func:`estimator.banded.forward`);
 - :func:`sparse_product`: the Eq. 10 Jacobian K Z (:class:`estimator.eq10.Eq10Jacobian`) with K's
-  values formed on the fly, as SciPy's CSR product accumulates them (row by row, in index order).
+  values formed on the fly, as SciPy's CSR product accumulates them (row by row, in index order);
+- :func:`eq10_pings`: the corrected Eq. 10's integrand, lever arm and Jacobian values per ping;
+- :func:`normal_terms`: the heading normal equations' per-sounding terms and right-hand side
+  (:func:`estimator.varpro.heading_normal_equations`).
 """
 
 from __future__ import annotations
@@ -179,3 +182,27 @@ def normal_terms(cs, sn, b, w1, w2, rate, r1, r2, has_a1, has_a2, beta, dbeta, w
                     if i <= n - 2:
                         x = x + w3d[i, e, j]
                 rhs_b[i, e, j] = x
+
+
+@numba.njit(cache=True, nogil=True)
+def eq10_pings(c, s, w, g, rate, q, rg, values):  # pragma: no cover - compiled
+    """Per ping k, the corrected Eq. 10's integrand q and lever R_bI g (:func:`estimator.eq10.
+    integrand`'s operations: R_bI w, R_bI g, q = R_bI w + ψ̇ J R_bI g) into ``q``, ``rg`` (m, 2), and
+    the Eq. 10 Jacobian's per-ping values [a_x, a_y, (J R g)_x, (J R g)_y] (4m,) with
+    a = −J R_bI w + ψ̇ R_bI g (:class:`estimator.eq10.Eq10Jacobian`) into ``values``.
+    ``c``, ``s``: cos, sin of −ψ; ``w`` = R_Iv (−u), ``g`` = R_Iv r (m, 2); ``rate`` = ψ̇ (m,)."""
+    m = c.size
+    for k in range(m):
+        ck, sk, r = c[k], s[k], rate[k]
+        wx, wy, gx, gy = w[k, 0], w[k, 1], g[k, 0], g[k, 1]
+        rwx = ck * wx - sk * wy
+        rwy = sk * wx + ck * wy
+        rgx = ck * gx - sk * gy
+        rgy = sk * gx + ck * gy
+        q[k, 0] = rwx + r * -rgy
+        q[k, 1] = rwy + r * rgx
+        rg[k, 0], rg[k, 1] = rgx, rgy
+        values[k] = rwy + r * rgx                   # −J R w + ψ̇ R g, x: −(−rwy) + ψ̇ rgx
+        values[m + k] = -rwx + r * rgy
+        values[2 * m + k] = -rgy                    # J R g
+        values[3 * m + k] = rgx

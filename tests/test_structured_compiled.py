@@ -62,6 +62,10 @@ def test_the_eq10_jacobian_product_equals_scipys(case):
     a, jrg = -perp(rw) + case.rate[:, None] * rg, perp(rg)
     jac = search.eq10_jacobian
     assert np.array_equal(jac(a, jrg).reshape(jac.shape[0], -1), jac.sparse(a, jrg) @ jac.stacked)
+    # the search's compiled per-ping pass (d̂ and ∂d̂/∂c) against the NumPy forms
+    d_numpy, _ = displacements(obs, case.psi, case.rate, "corrected", integrator=search.integrator)
+    assert np.array_equal(case.disp, d_numpy)
+    assert np.array_equal(case.ddisp, jac(a, jrg))
 
 
 def _normal_equations_numpy(problem, sol, psi_rad, rate_rad_s, basis_psi, dbasis_psi, ddisp):
