@@ -18,8 +18,29 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimator import banded, blas_threads, eq10_compiled
+from estimator import banded, blas_threads, eq10_compiled, structured_compiled
 from estimator.pairs import nearest
+
+_F1 = np.ones(2)                          # float64 vector
+_F2C = np.ones((2, 2))                    # float64 matrix, C order
+_F2F = np.asfortranarray(_F2C)            # a banded factor, LAPACK's Fortran order
+_F3C = np.ones((2, 2, 2))
+_F1R = np.ones(2)
+_F1R.flags.writeable = False              # weights a variance pass hands on read-only
+_I32, _I64 = np.ones(2, dtype=np.int32), np.ones(2, dtype=np.int64)   # CSR indices; gather indices
+# The heading search's kernels (estimator.structured_compiled), by the argument types the search
+# passes them (int and bool scalars: numba's int64 and boolean): read from numba's cache by
+# Dispatcher.compile, nothing runs.
+_SEARCH_KERNELS = (
+    ("eq10_pings", (_F1, _F1, _F2C, _F2C, _F1, _F2C, _F2C, _F1)),
+    ("sparse_product", (_I32, _I32, _F1, _I64, _F1, _F2C, _F2C)),
+    ("coupling_forward", (_F2F, _F2C, _F2C, _F1, _F1, _F1, 1.0, 1, True, _F2C)),
+    ("coupling_forward_s", (_F2F, _F2C, _F2C, _F1, _F1, _F1, 1.0, 1, True, _F2C)),
+    ("normal_terms", (_F1, _F1, _F2C, _F1, _F1, _F1, _F2C, _F2C, True, True, _F2C, _F2C, _F1, _F3C,
+                     True, _F3C, _F1, _F3C, _F3C)),
+    ("normal_terms", (_F1, _F1, _F2C, _F1R, _F1R, _F1, _F2C, _F2C, True, True, _F2C, _F2C, _F1R, _F3C,
+                      True, _F3C, _F1, _F3C, _F3C)),   # the same kernel, read-only weights
+)
 
 
 def preload() -> None:
@@ -34,4 +55,8 @@ def preload() -> None:
     eq10_compiled.trapezoid_tracks(ones, np.ones(1), ones, ones, ones, ones, np.ones(1),
                                    np.empty((2, 1, 2)))
     nearest.preload()
+    import numba
+
+    for name, examples in _SEARCH_KERNELS:
+        getattr(structured_compiled, name).compile(tuple(numba.typeof(x) for x in examples))
     blas_threads.controller()

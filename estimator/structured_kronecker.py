@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import LinAlgError, cholesky_banded
 
-from estimator import banded
+from estimator import banded, structured_compiled
 from estimator.structured_heading import (
     Heading,
     NotBanded,
@@ -64,7 +64,8 @@ class KroneckerHeading(Heading):
         except LinAlgError as exc:
             raise NotBanded(f"banded Cholesky failed ({exc})") from exc
         self.a5 = 2 if st.has_a5 else 0
-        self.fs = banded.forward(self.chol_s, self._coupling_s(), overwrite=True)   # F_s, RCM order
+        self.fs = self._coupling_forward(self.chol_s, st.n, self.a5 // 2,    # F_s, RCM order
+                                         structured_compiled.coupling_forward_s)
         gs = tall_t_matmul(self.fs, self.fs)
         e = st.expand
         self._eliminate(e[0].T @ gs @ e[0] + e[1].T @ gs @ e[1])       # FᵀF = Σ_a E[a]ᵀ F_sᵀF_s E[a]
@@ -120,8 +121,9 @@ class KroneckerHeading(Heading):
         e = self.st.expand
         y, x_p = self._small_solve(e[0].T @ gt[:, :k] + e[1].T @ gt[:, k:], rhs[2 * n:])
         t -= tall_matmul(self.fs, np.concatenate([e[0] @ y, e[1] @ y], axis=1))  # t − F y
-        x_b = self._from_s(banded.backward(self.chol_s, t, overwrite=True), False)
-        out = np.concatenate([x_b, x_p], axis=0)
+        out = np.empty((2 * n + x_p.shape[0], k))
+        out[:2 * n].reshape(n, -1)[self.st.order] = banded.backward(self.chol_s, t, overwrite=True)
+        out[2 * n:] = x_p
         return out[:, 0] if vec else out
 
     @property
