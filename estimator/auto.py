@@ -36,6 +36,13 @@ rates, keeping the one whose score is lower.
 The choices and every candidate's score go into ``estimate.diagnostics["auto"]``. Nothing but the
 survey and the fit is read; never the truth.
 
+What the fits share, with the same numbers as fitting each alone: one pair search (:class:`SharedPairs`;
+the pairs depend on the soundings and ``config.pairs``, not on a candidate's splines or σ's), where
+the some 60 fits of a selection (3 variance passes per candidate) would each repeat it; the held-out
+refits take the candidate's pairs without the ``"given"`` source's closing-rate search, whose rate
+only starts an outer loop they start from the candidate's heading; and the final fit, the chosen
+candidate but for its uncertainty, runs only its last variance pass (:meth:`Scorer.final_fit`).
+
 This module does not import :mod:`estimator.fit` (which calls it); the fit hands it its own one-fit
 function ``fit_once(survey, config, pairs, heading, pair_source) -> (Estimate, report)`` and its
 ``prepare(survey, config, pairs, pair_source) -> Prepared``.
@@ -55,6 +62,8 @@ from estimator.auto_cv import held_out_displacement_rms_m
 from estimator.config import FitConfig
 from estimator.errors import EstimatorError
 from estimator.io import Survey
+from estimator.pairs.sources import find_pairs
+from estimator.pairs.types import LoopPairs
 
 # fit_once(survey, config, pairs, heading, pair_source) -> (Estimate, pair report);
 # prepare(survey, config, pairs, pair_source) -> estimator.fit.Prepared
@@ -85,6 +94,58 @@ def stated_map_rms_m(estimate) -> float:
     return value if np.isfinite(value) else float("inf")
 
 
+def candidate_key(config: FitConfig) -> tuple[int, int, float]:
+    """What tells the selection's candidates apart: (position, heading elements, sounding interval)."""
+    return config.position_elements, config.heading_elements, config.sounding_interval_s
+
+
+@dataclass
+class SharedPairs:
+    """The pair source of every fit of one selection (a :class:`~estimator.pairs.types.PairSource`):
+    the caller's ``source`` (None: the one ``config.pairs.source`` names), run once for each distinct
+    set of soundings and pair settings, and its pairs and report handed to every later fit that asks
+    again. The candidates differ in their splines and σ's, which no pair source reads (it reads the
+    soundings, ``config.pairs`` and μ4, μ5), so each of the selection's some 60 fits would otherwise
+    repeat the same closing-rate search (or multibeam alignment). The soundings are keyed by their
+    settings and checked by their times and pings: the same soundings, the same pairs."""
+
+    source: Any = None
+    cache: dict[tuple, tuple[np.ndarray, np.ndarray, Any]] = field(default_factory=dict)
+    runs: int = 0
+
+    def __call__(self, survey: Survey, obs, config: FitConfig, given: np.ndarray | None):
+        if given is not None:              # given pairs never reach a source (find_pairs)
+            return find_pairs(survey, obs, config, given, self.source)
+        key = (config.sounding_interval_s, config.screening, config.pairs, config.weights.mu4,
+               config.weights.mu5, config.objectives)
+        hit = self.cache.get(key)
+        if hit is not None and np.array_equal(hit[0], obs.t_s) and np.array_equal(hit[1], obs.ping_index):
+            if isinstance(hit[2], EstimatorError):
+                raise hit[2]
+            return hit[2]
+        self.runs += 1
+        try:
+            found = find_pairs(survey, obs, config, None, self.source)
+        except EstimatorError as exc:      # no pairs: every fit that asks gets the same error
+            self.cache[key] = (obs.t_s, obs.ping_index, exc)
+            raise
+        self.cache[key] = (obs.t_s, obs.ping_index, found)
+        return found
+
+
+def held_out_pairs(pairs: np.ndarray):
+    """The pair source of a candidate's held-out refits: the candidate's own pairs (k, j, α), as the
+    ``"given"`` source returns them but without its closing rate (and the gaps on that rate's track):
+    the refits start from the candidate's heading, so that rate, the outer loop's start, goes unused."""
+    k, j, alpha = pairs[:, 0].astype(int), pairs[:, 1].astype(int), pairs[:, 2]
+
+    def source(survey, obs, config, given):
+        loop = LoopPairs(k=k, j=j, alpha=alpha, distance_m=np.full(k.size, np.nan), rate_rad_s=float("nan"),
+                         source="given")
+        return loop, None
+    return source
+
+
 @dataclass
 class Scorer:
     """Fits and scores candidates, each (config) once: √(held-out² + stated²) (module docstring)."""
@@ -99,11 +160,12 @@ class Scorer:
     block_s: float
     scores: dict[tuple[int, int, float], float] = field(default_factory=dict)
     rows: list[dict[str, Any]] = field(default_factory=list)
+    sigmas: dict[tuple[int, int, float], dict[str, float]] = field(default_factory=dict)
 
     def fit_and_score(self, config: FitConfig) -> tuple[float, Any]:
         """The candidate fit of ``config`` and its score (m; inf if it cannot be fitted)."""
         start = time.perf_counter()
-        key = (config.position_elements, config.heading_elements, config.sounding_interval_s)
+        key = candidate_key(config)
         row: dict[str, Any] = {"position_elements": key[0], "heading_elements": key[1],
                                "sounding_interval_s": key[2]}
         est, value = None, float("inf")
@@ -114,6 +176,7 @@ class Scorer:
             value = float(np.hypot(held_out, stated))
             row.update(held_out_m=held_out, stated_m=stated,
                        sigma_position_m=est.diagnostics["sigmas"].get("sigma_position_m"))
+            self.sigmas[key] = est.diagnostics["sigmas"]
         except EstimatorError as exc:        # e.g. a knot span without soundings: not a candidate
             row["error"] = str(exc)
         row.update(score_m=value, seconds=time.perf_counter() - start)
@@ -122,16 +185,42 @@ class Scorer:
         return value, est
 
     def score(self, config: FitConfig) -> float:
-        key = (config.position_elements, config.heading_elements, config.sounding_interval_s)
+        key = candidate_key(config)
         return self.scores[key] if key in self.scores else self.fit_and_score(config)[0]
+
+    def final_fit(self, config: FitConfig, scored: FitConfig):
+        """The fit of ``config``, a candidate's splines with the config's own uncertainty; ``scored``:
+        that candidate as it was scored. When the two differ in nothing but their uncertainty, every
+        variance pass but the last is the one the candidate ran (no pass before the last reads the
+        uncertainty), so only the last is run, at the σ's the passes before it gave, as the variance
+        components (:func:`estimator.fit._fit_variance_components`) would run it: the same config,
+        the same numbers, a third of the work. (Not with ``weights.correlated_noise``: its last pass
+        also takes the DVL correlation time of the one before.)"""
+        w = config.weights
+        sig = self.sigmas.get(candidate_key(scored), {})
+        # the σ's the variance components set for the last pass (those the config leaves None)
+        names = [name for name, given in (("sigma_position_m", w.sigma_position_m is None),
+                                          ("sigma_velocity_m_s", w.sigma_velocity_m_s is None
+                                           and "A2" in config.objectives)) if given]
+        if (w.scheme != "sigma" or w.variance_iterations == 0 or w.correlated_noise
+                or any(name not in sig for name in names)
+                or dataclasses.replace(config, uncertainty=scored.uncertainty) != scored):
+            return self.fit_once(self.survey, config, self.pairs, self.heading, self.pair_source)
+        last = config.replace(**{"weights.variance_iterations": 0},
+                              **{f"weights.{name}": sig[name] for name in names})
+        est, report = self.fit_once(self.survey, last, self.pairs, self.heading, self.pair_source)
+        est.diagnostics["variance_iterations"] = w.variance_iterations
+        return est, report
 
     def _held_out(self, config: FitConfig, est) -> tuple[float, int]:
         sig = est.diagnostics["sigmas"]
         fixed = config.replace(**{"weights.variance_iterations": 0, "uncertainty.covariance": False,
                                   "weights.sigma_position_m": sig["sigma_position_m"],
                                   "weights.sigma_velocity_m_s": sig["sigma_velocity_m_s"]})
-        pairs = est.pairs if est.pairs.shape[0] else self.pairs
-        prepared = self.prepare(self.survey, fixed, pairs, self.pair_source)
+        if est.pairs.shape[0]:     # the candidate's own pairs
+            prepared = self.prepare(self.survey, fixed, None, held_out_pairs(est.pairs))
+        else:
+            prepared = self.prepare(self.survey, fixed, self.pairs, self.pair_source)
         heading_ping = None
         if self.heading is not None:          # the heading given at every ping, as the fit uses it
             t_h, psi_h, rate_h = (np.asarray(a, dtype=np.float64) for a in self.heading)
@@ -185,7 +274,8 @@ def fit_auto(survey: Survey, config: FitConfig, pairs, heading, pair_source, fit
     select = off.replace(sounding_interval_s=auto.selection_interval_s,
                          **{"weights.correlated_noise": False, "uncertainty.covariance": True,
                             "uncertainty.samples": 0})
-    scorer = Scorer(survey, fit_once, prepare, pairs, heading, pair_source, auto.folds, auto.block_s)
+    shared = SharedPairs(pair_source)
+    scorer = Scorer(survey, fit_once, prepare, pairs, heading, shared, auto.folds, auto.block_s)
     pe = he = ladder[0]
     for _ in range(len(ladder)):      # coordinate descent; each round moves or stops
         old = (pe, he)
@@ -204,13 +294,13 @@ def fit_auto(survey: Survey, config: FitConfig, pairs, heading, pair_source, fit
     if auto.full_rate in ("always", "select"):
         rates.append(final.replace(sounding_interval_s=0.0, **{"weights.correlated_noise": True}))
     if len(rates) == 1:
-        est, report = fit_once(survey, rates[0], pairs, heading, pair_source)
+        est, report = scorer.final_fit(rates[0], select.replace(**chosen))
         finals = {}
     else:   # the full-rate candidate is scored like the others, at its own soundings
         at_full = rates[1].replace(**{"uncertainty.covariance": True, "uncertainty.samples": 0})
         finals = {"selection interval": score, "every ping": scorer.score(at_full)}
         pick = rates[1] if finals["every ping"] < score else rates[0]
-        est, report = fit_once(survey, pick, pairs, heading, pair_source)
+        est, report = scorer.final_fit(pick, select.replace(**chosen) if pick is rates[0] else at_full)
     rate = {"sounding_interval_s": est.config.sounding_interval_s,
             "weights.correlated_noise": est.config.weights.correlated_noise}
     est = dataclasses.replace(est, config=config.replace(**chosen, **rate))

@@ -12,7 +12,7 @@ import pytest
 
 from benchmarks.problems import Motion, make_survey, rigid_rms
 from estimator import fit, method_preset
-from estimator.auto import Scorer, element_ladder, fit_auto, stated_map_rms_m
+from estimator.auto import Scorer, SharedPairs, element_ladder, fit_auto, held_out_pairs, stated_map_rms_m
 from estimator.auto_config import AutoConfig
 from estimator.config import ConfigError, FitConfig
 from estimator.errors import EstimatorError
@@ -199,3 +199,81 @@ def test_held_out_blocks_are_predicted_when_the_splines_can_follow_the_motion_an
     # which turns a 60-s block (~110 m of track) by ~2.6 m (measured 1.6 m); a tenth of that bound
     assert scores[3] < 0.01
     assert scores[1] > 0.26
+
+
+# ---- the selection's shortcuts give the fits they replace, bit for bit ----------------------------
+def test_the_shared_pair_source_runs_once_per_soundings_and_settings():
+    runs = []
+
+    def source(survey, obs, config, given):
+        runs.append(config.pairs.cap_m)
+        if config.pairs.cap_m > 50:
+            raise EstimatorError("no late sounding near the early track")
+        return ("pairs", obs.t_s.size), None
+
+    def obs(n):
+        return SimpleNamespace(t_s=np.arange(float(n)), ping_index=np.arange(n))
+
+    shared = SharedPairs(source)
+    paper = method_preset("paper")
+    first = shared(None, obs(10), paper, None)
+    # other splines and σ's (what the candidates vary) do not reach the source: the same pairs
+    other = paper.replace(position_elements=9, **{"weights.sigma_position_m": 3.0})
+    again = shared(None, obs(10), other, None)
+    assert again is first and len(runs) == 1
+    # other soundings, another interval or other pair settings: the source runs again
+    shared(None, obs(11), paper, None)
+    shared(None, obs(10), paper.replace(sounding_interval_s=4.0), None)
+    shared(None, obs(10), paper.replace(**{"pairs.cap_m": 20.0}), None)
+    assert len(runs) == shared.runs == 4
+    # a failure is remembered too: the same error, not a second search
+    for _ in range(2):
+        with pytest.raises(EstimatorError, match="no late sounding"):
+            shared(None, obs(10), paper.replace(**{"pairs.cap_m": 60.0}), None)
+    assert shared.runs == 5
+
+
+def test_the_held_out_refits_without_the_given_pairs_rate_search_score_the_same(noisy):
+    # the held-out prepare takes the candidate's pairs as the "given" source does, less its closing
+    # rate (the refits start from the candidate's heading): the same score, bit for bit
+    from estimator.auto_cv import held_out_displacement_rms_m
+    from estimator.fit import prepare
+
+    config = method_preset("matched").replace(heading_elements=3, **{"uncertainty.covariance": False,
+                                                                     "weights.variance_iterations": 0})
+    est = fit(noisy.survey, config)
+    c_free = est.heading_control_rad[1:]
+    scores = [held_out_displacement_rms_m(prepared, config, c_free, 4, 120.0)
+              for prepared in (prepare(noisy.survey, config, est.pairs),
+                               prepare(noisy.survey, config, None, held_out_pairs(est.pairs)))]
+    assert scores[0] == scores[1] and np.isfinite(scores[0][0])
+
+
+def test_the_final_fit_runs_only_the_last_variance_pass_and_gives_the_whole_fit(noisy):
+    # the chosen candidate's passes before the last are the final fit's own: running only the last,
+    # at the σ's they gave, must give the fit with every pass, bit for bit (covariance included)
+    from estimator.fit import prepare
+
+    auto = method_preset("auto").replace(**{"auto.enabled": False, "uncertainty.samples": 20},
+                                         heading_elements=3)
+    scored = auto.replace(**{"uncertainty.samples": 0})
+    calls = []
+
+    def fit_once(survey, config, pairs, heading, pair_source):   # as estimator.fit hands it
+        calls.append(config)
+        return fit(survey, config, pairs=pairs, heading=heading, pair_source=pair_source), None
+
+    scorer = Scorer(noisy.survey, fit_once, prepare, None, None, SharedPairs(), 4, 120.0)
+    scorer.fit_and_score(scored)
+    short, _ = scorer.final_fit(auto, scored)
+    assert calls[-1].weights.variance_iterations == 0            # one pass, not three
+    whole = fit(noisy.survey, auto)
+    for name in ("sounding_b_m", "position_control_m", "heading_control_rad", "sounding_cov_b_m2",
+                 "sounding_shape_cov_b_m2", "heading_control_cov_rad2"):
+        np.testing.assert_array_equal(getattr(short, name), getattr(whole, name), err_msg=name)
+    assert short.costs == whole.costs
+    assert short.diagnostics["sigmas"] == whole.diagnostics["sigmas"]
+    assert short.diagnostics["variance_iterations"] == whole.diagnostics["variance_iterations"] == 2
+    # a final fit that differs from the scored candidate in more than its uncertainty runs whole
+    scorer.final_fit(auto.replace(**{"weights.correlated_noise": True}), scored)
+    assert calls[-1].weights.variance_iterations == 2
