@@ -130,11 +130,26 @@ def _ice_point_velocity(t_s, vel_v_m_s, nav) -> np.ndarray:
     return v_ins + rot.apply(vel_v_m_s)
 
 
+def _flank_index(t_s, t0: float, t1: float, flank_s: float):
+    """The pings within ``flank_s`` before t0 and after t1 (t0 < t1), in time order: two slices of
+    the sorted ``t_s`` found by bisection, the very pings (and order) of the boolean mask
+    ``(t0 − flank ≤ t ≤ t0) | (t1 ≤ t ≤ t1 + flank)``; the mask itself if ``t_s`` is unsorted."""
+    if not _is_sorted(t_s):
+        return ((t_s >= t0 - flank_s) & (t_s <= t0)) | ((t_s >= t1) & (t_s <= t1 + flank_s))
+    a, b = np.searchsorted(t_s, t0 - flank_s, side="left"), np.searchsorted(t_s, t0, side="right")
+    c, d = np.searchsorted(t_s, t1, side="left"), np.searchsorted(t_s, t1 + flank_s, side="right")
+    return np.r_[a:b, max(c, b):d]
+
+
+def _is_sorted(t_s) -> bool:
+    return bool(t_s.size < 2 or np.all(t_s[1:] >= t_s[:-1]))
+
+
 def _flank_line(t_s, v_pt, t0: float, t1: float, flank_s: float):
     """A straight line in time fitted to the ice point's inertial velocity ``v_pt`` (Eq. 8) over the
     valid pings within ``flank_s`` before t0 and after t1: the ice under the vehicle moves smoothly
     (iceberg drift plus ψ̇ × lever arm), and many pings average the DVL noise down."""
-    near = ((t_s >= t0 - flank_s) & (t_s <= t0)) | ((t_s >= t1) & (t_s <= t1 + flank_s))
+    near = _flank_index(t_s, t0, t1, flank_s)
     mid = 0.5 * (t0 + t1)
     coef = np.polynomial.polynomial.polyfit(t_s[near] - mid, v_pt[near], 1)
 
@@ -181,11 +196,18 @@ def bridge_sigma_m(t_s: np.ndarray, vel_v_m_s: np.ndarray, duration_s: float, na
     # on the flanks (v_INS cancels); without, q = u and its chord between the window's ends
     q = _ice_point_velocity(t, u, nav) if nav is not None else u
     errs = []
+    ordered = _is_sorted(t)
     for t0 in starts:
         t1 = t0 + duration_s
-        inside = (t >= t0) & (t <= t1)
-        flanks = ((t >= t0 - flank) & (t <= t0)) | ((t >= t1) & (t <= t1 + flank))
-        if inside.sum() < 3 or (nav is not None and flanks.sum() < 2):  # e.g. a flank in another gap
+        if ordered:   # the same pings as the masks below, by bisection
+            inside = slice(np.searchsorted(t, t0, side="left"), np.searchsorted(t, t1, side="right"))
+            n_inside = max(inside.stop - inside.start, 0)
+            n_flanks = _flank_index(t, t0, t1, flank).size
+        else:
+            inside = (t >= t0) & (t <= t1)
+            n_inside = int(inside.sum())
+            n_flanks = int((((t >= t0 - flank) & (t <= t0)) | ((t >= t1) & (t <= t1 + flank))).sum())
+        if n_inside < 3 or (nav is not None and n_flanks < 2):  # e.g. a flank in another gap
             continue
         ti, qi = t[inside], q[inside][:, :2]
         if nav is None:
