@@ -15,8 +15,9 @@ min–max; each ratio the median of the pairs' ratios. The measuring end is
 - ``fits`` (a, b, f): the fits of ``paper``, ``matched``, ``full`` (end to end: variance passes and
   the 200-draw sampled covariance) and ``auto`` on the simulated ``paper`` survey (seed 7) and on
   ``typical`` (seed 0), multibeam off, read from a survey file each tree simulates itself (their
-  digests are compared). In each process, the first fit (fresh) and the second (warm), with the
-  stage breakdown of :data:`benchmarks.user_path_child.STAGE_TITLES`, and the process's peak RSS;
+  digests are compared). In each process, the first fit (fresh) and the second (warm; not for
+  ``auto``, the slowest, whose target is relative to ``full``'s), with the stage breakdown of
+  :data:`benchmarks.user_path_child.STAGE_TITLES`, and the process's peak RSS;
 - ``simulate`` (c): ``simulate_timed`` of ``paper`` seed 7 with and without its multibeam, per stage;
 - ``run`` (d): the wall time of a whole ``python -m experiments.run`` of ``paper`` (start-up included);
 - ``sweep`` (e, h): the README's quick sweep (``python -m experiments.sweep`` in an empty folder),
@@ -24,7 +25,8 @@ min–max; each ratio the median of the pairs' ratios. The measuring end is
 - ``scaling`` (g): ``full`` (with covariance) against n, the DVL rate raised to 20 Hz (n ≈ 50 000),
   this tree only (``--scaling-vs``: both): warm fit time and the fit's memory (peak RSS less the
   peak before the fit), with their log–log exponents;
-- ``results`` (h): every preset on ``paper`` seeds 0–2 (and ``typical`` seed 0) in both trees:
+- ``results`` (h): every preset on ``paper`` seeds 0–2 (and ``paper``, ``matched``, ``full`` on
+  ``typical`` seed 0) in both trees:
   ``rms_warp_m`` and the largest differences of the soundings (m) and the covariance blocks
   (relative).
 
@@ -62,7 +64,7 @@ class Side:
 
     def __init__(self, label: str, root: Path) -> None:
         self.label, self.root = label, Path(root).resolve()
-        self.env = {**os.environ, "PYTHONPATH": str(self.root), "PYTHONHASHSEED": "0"}
+        self.env = {**os.environ, "PYTHONPATH": str(self.root)}
 
     def describe(self) -> dict:
         def git(*args):
@@ -123,14 +125,15 @@ class Bench:
     def sides(self):
         return (self.this, self.base)
 
-    def paired(self, name: str, job) -> dict:
-        """``runs`` pairs of ``job(side)``, alternating which side goes first."""
+    def paired(self, name: str, job, runs: int | None = None) -> dict:
+        """``runs`` pairs of ``job(side)`` (default ``self.runs``), alternating which side goes first."""
         results = {"this": [], "base": []}
-        for i in range(self.runs):
+        runs = runs or self.runs
+        for i in range(runs):
             order = self.sides() if i % 2 == 0 else self.sides()[::-1]
             for side in order:
                 results[side.label].append(job(side))
-            self.log(f"  {name}: pair {i + 1}/{self.runs}")
+            self.log(f"  {name}: pair {i + 1}/{runs}")
         return results
 
     def tmp(self) -> Path:
@@ -151,7 +154,7 @@ class Bench:
             digests = {files[label, scenario, seed, key]["digest"] for label in ("this", "base")}
             same = len(digests) == 1
             for method in methods:
-                fits = 1 if (method == "auto" and scenario == "typical") else 2   # auto on typical: slow
+                fits = 1 if method == "auto" else 2     # auto, the slowest, fresh only: 15 min in all
 
                 def job(side, scenario=scenario, seed=seed, method=method, fits=fits, key=key):
                     f = files[side.label, scenario, seed, key]
@@ -205,7 +208,7 @@ class Bench:
                 tables[side.label] = summary.read_text(encoding="utf-8")
             return proc
         self.log("quick sweep")
-        self.data["sweep"] = {"runs": self.paired("quick sweep", job), "tables": tables}
+        self.data["sweep"] = {"runs": self.paired("quick sweep", job, runs), "tables": tables}
         self.save()
 
     def scaling(self, rates, both: bool) -> None:
@@ -265,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=None, help="pairs per figure (default 5; --quick: 2)")
     parser.add_argument("--quick", action="store_true", help="smoke run: paper only, small sizes, 2 pairs")
     parser.add_argument("--sections", default=",".join(SECTIONS),
-                        help=f"comma-separated, of {','.join(SECTIONS)} (default: all)")
+                        help=f"comma-separated, run in that order, of {','.join(SECTIONS)} (default: all)")
     parser.add_argument("--scaling-vs", action="store_true", help="run the scaling section in both trees")
     parser.add_argument("--timeout", type=float, default=600.0, help="seconds per subprocess (default 600)")
     parser.add_argument("--render", action="store_true",
@@ -298,20 +301,20 @@ def main(argv: list[str] | None = None) -> int:
     bench = Bench(Side("this", ROOT), Side("base", base_root), out, runs, args.timeout, log)
     bench.data.update({"quick": args.quick, "sections": sections, "load_before": os.getloadavg(),
                        "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())})
-    if "fits" in sections:
-        bench.fits([("paper", 7)] if args.quick else [("paper", 7), ("typical", 0)],
-                   ("paper", "full") if args.quick else FIT_METHODS)
-    if "simulate" in sections:
-        bench.simulate()
-    if "run" in sections:
-        bench.run()
-    if "sweep" in sections:
-        bench.sweep()
-    if "scaling" in sections:
-        bench.scaling((2.5, 5.0) if args.quick else (2.5, 5.0, 10.0, 20.0), args.scaling_vs)
-    if "results" in sections:
-        bench.results([("paper", 0, ("paper", "matched"))] if args.quick else
-                      [*(("paper", seed, PRESETS) for seed in (0, 1, 2)), ("typical", 0, FIT_METHODS)])
+    jobs = {
+        "fits": lambda: bench.fits([("paper", 7)] if args.quick else [("paper", 7), ("typical", 0)],
+                                   ("paper", "full") if args.quick else FIT_METHODS),
+        "simulate": bench.simulate,
+        "run": bench.run,
+        "sweep": lambda: bench.sweep(1 if args.quick else None),
+        "scaling": lambda: bench.scaling((2.5, 5.0) if args.quick else (2.5, 5.0, 10.0, 20.0),
+                                         args.scaling_vs),
+        "results": lambda: bench.results(
+            [("paper", 0, ("paper", "matched"))] if args.quick else
+            [*(("paper", seed, PRESETS) for seed in (0, 1, 2)), ("typical", 0, FIT_METHODS[:3])]),
+    }
+    for section in sections:          # in the order given
+        jobs[section]()
     bench.data["load_after"] = os.getloadavg()
     bench.data["total_s"] = time.perf_counter() - started
     bench.save()

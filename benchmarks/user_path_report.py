@@ -69,12 +69,22 @@ def exponent(ns: list[float], ys: list[float]) -> float:
     return float(np.polyfit(np.log(ns), np.log(ys), 1)[0])
 
 
-def fmt(s: dict | None, unit: str = "s", digits: int = 3) -> str:
+def number(x: float, unit: str) -> str:
+    if unit == "MB":
+        return f"{x:.0f}"
+    if unit == "s" and abs(x) < 5e-4:
+        return "0.000"
+    return f"{x:.3g}"
+
+
+def fmt(s: dict | None, unit: str = "s") -> str:
+    """``median unit [min–max]`` (the range left out for one value)."""
     if s is None:
         return "—"
-    if s["n"] == 1:
-        return f"{s['median']:.{digits}g} {unit}".strip()
-    return f"{s['median']:.{digits}g} {unit} [{s['min']:.{digits}g}–{s['max']:.{digits}g}]".replace("  ", " ")
+    text = f"{number(s['median'], unit)} {unit}".strip()
+    if s["n"] > 1:
+        text += f" [{number(s['min'], unit)}–{number(s['max'], unit)}]"
+    return text
 
 
 def fmt_ratio(s: dict | None) -> str:

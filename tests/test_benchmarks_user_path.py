@@ -140,3 +140,30 @@ def test_the_results_check_finds_a_difference_above_rounding(tmp_path):
     assert not full["identical"]                         # the covariance moved by 1e-6 relative
     assert paper["sounding_m"] == pytest.approx(1e-6) and not paper["identical"]
     assert auto["status"].startswith("failed") and not auto["identical"]
+
+
+def test_the_digest_sees_every_array():
+    from benchmarks.user_path_child import digest
+
+    @dataclass
+    class Record:
+        t_s: np.ndarray
+        inner: Problem
+        name: str = "dvl"
+
+    a = Record(np.arange(4.0), Problem(("A1",)))
+    assert digest(a) == digest(Record(np.arange(4.0), Problem(("A1",))))
+    one_ulp = np.array([0.0, 1.0, 2.0, np.nextafter(3.0, 4.0)])
+    assert digest(a) != digest(Record(one_ulp, Problem(("A1",))))
+    assert digest(a) != digest(Record(np.arange(4.0), Problem(("A1", "A4"))))
+    assert digest(a) != digest(Record(np.arange(4.0, dtype=np.float32), Problem(("A1",))))
+
+
+def test_a_subprocess_reports_its_exit_code_and_own_memory(tmp_path):
+    from benchmarks.user_path import Side, run_process
+
+    side = Side("this", tmp_path)
+    proc = run_process(side, [sys.executable, "-c", "import sys; b = bytearray(200 << 20); sys.exit(3)"],
+                       tmp_path, timeout=60)
+    assert proc["rc"] == 3
+    assert proc["peak_rss_mb"] >= 200          # the 200 MB it held, from wait4: its own, not ours
