@@ -19,7 +19,9 @@ worktree), so it imports nothing of its own package and only public names of ``i
 Stages. The stage functions of the fit are wrapped, in this process only, by ``perf_counter``
 wrappers that add their *exclusive* time (their own time less that of the wrapped calls inside
 them) to a stage; :data:`STAGE_FUNCTIONS` names them by module and attribute, as strings, so that a
-function a tree lacks is skipped, and nothing of ``estimator`` is edited. An outer search on a
+function a tree lacks is skipped, and nothing of ``estimator`` is edited. Only modules that
+importing ``estimator.fit`` has loaded are wrapped (importing one here would take its import out of
+the fresh fit's time); the report lists what was wrapped. An outer search on a
 problem without the loop pairs (A4) that its fit's config asks for, or one after a re-pairing that
 changed the pairs, is a refinement fit: it counts to "pairs" rather than "outer". What no wrapper
 covers (the robust inputs' annotation, the auto method's own selection when the tree calls the
@@ -87,9 +89,8 @@ class StageClock:
         that were wrapped."""
         wrapped = []
         for stage, module_name, name in self.functions:
-            try:
-                module = importlib.import_module(module_name)
-            except ImportError:
+            module = sys.modules.get(module_name)  # loaded already: importing it here would move its
+            if module is None:  # import out of the fresh fit's time
                 continue
             original = getattr(module, name, None)
             if not callable(original):

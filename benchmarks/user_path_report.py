@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from benchmarks.user_path_child import STAGE_TITLES, STAGES
+from benchmarks.user_path_child import STAGE_FUNCTIONS, STAGE_TITLES, STAGES
 
 # (figure key, what, limit): issue 19's targets, checked on this tree's medians
 TARGETS = (
@@ -292,6 +292,13 @@ def fits_section(data: dict, fig: dict) -> list[str]:
     out += ["", "## (b) Stage breakdown (exclusive seconds, medians of the runs)", "",
             "Wrapped in the subprocess: " + ", ".join(f"{STAGE_TITLES[s]}" for s in STAGES) + ". Calls: "
             "`_fit` = fits (variance passes and pilot fits), `outer_search` = outer searches.", ""]
+    for side in ("this", "base"):
+        seen = {name for case in data["fits"] for r in case["runs"][side] if r.get("result")
+                for name in r["result"]["wrapped"]}
+        missing = [f"{m}.{f}" for _, m, f in STAGE_FUNCTIONS if f"{m}.{f}" not in seen]
+        if seen and missing:
+            out.append(f"Not wrapped in the {side} tree (absent, or not loaded by `import estimator.fit`): "
+                       + ", ".join(f"`{name}`" for name in missing) + ".\n")
     for case in data["fits"]:
         whens = ("fresh", "warm")[:case["fits"]]
         cols = [f"{side} {when}" for when in whens for side in ("this", "base")]
