@@ -228,7 +228,8 @@ def targets_table(fig: dict) -> list[str]:
         if f is None:
             continue
         this = f["this"]["median"] if f["this"] else None
-        lines.append(f"| {what} | ≤ {limit:g} {unit} | {fmt(f['this'], unit)} | {fmt(f.get('base'), unit)} | "
+        bound = f"≤ {limit:g} {unit}".strip()
+        lines.append(f"| {what} | {bound} | {fmt(f['this'], unit)} | {fmt(f.get('base'), unit)} | "
                      f"{fmt_ratio(f.get('ratio'))} | {verdict(this, limit)} |")
     return lines
 
