@@ -242,7 +242,7 @@ def render(data: dict) -> str:
                     + (" (with uncommitted changes)" if side["dirty"] else ""))
     load = ", ".join(f"{a:.2f}" for a in data.get("load_before", ())) + " → " + \
         ", ".join(f"{a:.2f}" for a in data.get("load_after", ()))
-    head += [f"- {data.get('date_utc', '')}; {data['runs']} pairs of fresh processes per figure, this and "
+    head += [f"- {data.get('date_utc', '')}; {data['runs']} pair(s) of fresh processes per figure, this and "
              f"base alternating; load average (1, 5, 15 min) {load}; {data.get('total_s', 0):.0f} s in all"
              + ("; **--quick** smoke run" if data.get("quick") else ""),
              "- Figures: median [min–max] of the runs; ratio: the median [min–max] of the pairs' "
@@ -402,7 +402,7 @@ def results_section(data: dict) -> list[str]:
             cov = "—" if row["cov_rel"] is None else f"{row['cov_rel']:.1e}"
             out.append(f"| {label} | `{row['method']}` | {row['rms_this']:.6f} | {row['rms_base']:.6f} | "
                        f"{row['sounding_m']:.1e} | {cov} | "
-                       f"{'—' if worst is None else f'{worst[0]} {worst[1]:.1e}'} | "
+                       f"{'none' if worst is None or worst[1] == 0 else f'{worst[0]} {worst[1]:.1e}'} | "
                        f"{'yes' if row['identical'] else 'NO'} |")
     if "sweep" in data:
         tables = data["sweep"]["tables"]
