@@ -52,13 +52,16 @@ STAGE_TITLES = {
 STAGE_FUNCTIONS = (
     ("observations", "estimator.robust_inputs", "prepare_survey"),
     ("observations", "estimator.fit", "build_observations"),
+    ("observations", "estimator.fit_memo", "build_observations"),   # once per fit, shared by its passes
     ("observations", "estimator.fit", "row_weights"),
     ("observations", "estimator.fit", "prepare"),  # its rest: bases, the inner problem
     ("pairs", "estimator.fit", "find_pairs"),
+    ("pairs", "estimator.fit_memo", "find_pairs"),
     ("pairs", "estimator.fit", "_repair"),
     ("outer", "estimator.fit", "outer_search"),
     ("outer", "estimator.fit", "_fit"),  # its rest: the final evaluate, …
     ("outer", "estimator.fit", "_fit_variance_components"),
+    ("outer", "estimator.variance_passes", "fit_variance_components"),
     ("outer", "estimator.fit", "_irls"),
     ("covariance", "estimator.fit", "stated_noise_model"),
     ("covariance", "estimator.uncertainty", "sampled_covariance"),
