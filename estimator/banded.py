@@ -30,18 +30,25 @@ TINY = 2.2250738585072014e-308      # the smallest normal double
 
 
 @numba.njit(cache=True, nogil=True)
-def _forward_rows(lower, b):  # pragma: no cover - compiled
+def substitute_row(lower, b, i):  # pragma: no cover - compiled
+    """Row i of the forward substitution L x = b in place (rows before i already solved), a
+    subnormal result flushed to zero."""
     u = lower.shape[0] - 1
-    m, k = b.shape
-    for i in range(m):
-        for j in range(max(0, i - u), i):
-            lij = lower[i - j, j]
-            for c in range(k):
-                b[i, c] -= lij * b[j, c]
-        d = lower[0, i]
+    k = b.shape[1]
+    for j in range(max(0, i - u), i):
+        lij = lower[i - j, j]
         for c in range(k):
-            x = b[i, c] / d
-            b[i, c] = x if abs(x) >= TINY else 0.0
+            b[i, c] -= lij * b[j, c]
+    d = lower[0, i]
+    for c in range(k):
+        x = b[i, c] / d
+        b[i, c] = x if abs(x) >= TINY else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _forward_rows(lower, b):  # pragma: no cover - compiled
+    for i in range(b.shape[0]):
+        substitute_row(lower, b, i)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -22,23 +22,19 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from estimator.banded import TINY  # the smallest normal double (subnormals: see estimator.banded)
+from estimator.banded import substitute_row  # row by row, subnormals flushed (estimator.banded)
 
 
 @numba.njit(cache=True, nogil=True)
-def _substitute_row(lower, b, i):  # pragma: no cover - compiled
-    # row i of L x = b: estimator.banded._forward_rows, operation for operation (a subnormal
-    # result flushed to zero, as there: the coupling's columns decay far from their spline's support)
-    u = lower.shape[0] - 1
-    k = b.shape[1]
-    for j in range(max(0, i - u), i):
-        lij = lower[i - j, j]
-        for c in range(k):
-            b[i, c] -= lij * b[j, c]
-    d = lower[0, i]
-    for c in range(k):
-        x = b[i, c] / d
-        b[i, c] = x if abs(x) >= TINY else 0.0
+def _coupling_pq(w1b, w2db, rate, i, c, c_i, s_i, has_a2):  # pragma: no cover - compiled
+    # p = w1 B cos − (w2 Ḃ ψ̇) sin, q = w1 B sin + (w2 Ḃ ψ̇) cos of sounding i, column c
+    p = w1b[i, c] * c_i
+    q = w1b[i, c] * s_i
+    if has_a2:
+        wdb = w2db[i, c] * rate[i]
+        p -= wdb * s_i
+        q += wdb * c_i
+    return p, q
 
 
 @numba.njit(cache=True, nogil=True)
@@ -59,18 +55,13 @@ def coupling_forward(lower, w1b, w2db, cos, sin, rate, sw5, a5, has_a2, out):  #
             out[r1, 1] = sw5
         c_i, s_i = cos[i], sin[i]
         for c in range(nc):
-            p = w1b[i, c] * c_i
-            q = w1b[i, c] * s_i
-            if has_a2:
-                wdb = w2db[i, c] * rate[i]
-                p -= wdb * s_i
-                q += wdb * c_i
+            p, q = _coupling_pq(w1b, w2db, rate, i, c, c_i, s_i, has_a2)
             out[r0, a5 + 2 * c] = p
             out[r1, a5 + 2 * c + 1] = p
             out[r0, a5 + 2 * c + 1] = q
             out[r1, a5 + 2 * c] = -q
-        _substitute_row(lower, out, r0)
-        _substitute_row(lower, out, r1)
+        substitute_row(lower, out, r0)
+        substitute_row(lower, out, r1)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -83,15 +74,10 @@ def coupling_forward_s(lower, w1b, w2db, cos, sin, rate, sw5, h, has_a2, out):  
             out[i, 0] = sw5
         c_i, s_i = cos[i], sin[i]
         for c in range(nc):
-            p = w1b[i, c] * c_i
-            q = w1b[i, c] * s_i
-            if has_a2:
-                wdb = w2db[i, c] * rate[i]
-                p -= wdb * s_i
-                q += wdb * c_i
+            p, q = _coupling_pq(w1b, w2db, rate, i, c, c_i, s_i, has_a2)
             out[i, h + c] = p
             out[i, h + nc + c] = q
-        _substitute_row(lower, out, i)
+        substitute_row(lower, out, i)
 
 
 @numba.njit(cache=True, nogil=True)
