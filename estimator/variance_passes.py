@@ -48,44 +48,6 @@ class PassSummary:
                                 "dvl_correlation_s": correlation.get("dvl", obs.ping_interval_s)})
 
 
-# the fields the passes change (set to one value in SamePairs's key)
-_PASS_FIELDS = {"weights.sigma_position_m": None, "weights.sigma_velocity_m_s": None,
-                "weights.correlated_noise": False, "uncertainty.covariance": False}
-
-
-class SamePairs:
-    """A pair source run once for every variance pass: the passes differ in the A1/A2 σ's, the
-    correlated-noise inflation and the covariance only (the fields :func:`fit_variance_components`
-    changes), which no pair source reads (they read the observations and ``config.pairs``), so each
-    later pass's search would find the first pass's pairs again. A call with any other field
-    changed runs the source anew; a source that raises is asked again (nothing is kept)."""
-
-    def __init__(self, source) -> None:
-        self.source = source
-        self.kept: tuple | None = None          # (config key, survey, its result)
-
-    def __call__(self, survey, obs, config: FitConfig, given):
-        key = config.replace(**_PASS_FIELDS)
-        if self.kept is not None and self.kept[0] == key and self.kept[1] is survey and given is None:
-            return self.kept[2]
-        result = self.source(survey, obs, config, given)
-        self.kept = (key, survey, result) if given is None else None
-        return result
-
-
-def _pair_source_once(config: FitConfig, pairs, pair_source):
-    """The pair source of every pass, run once (:class:`SamePairs`); given pairs are not searched."""
-    from estimator.pairs.sources import PAIR_SOURCES
-
-    if pairs is not None:
-        return pair_source
-    if pair_source is None:
-        pair_source = PAIR_SOURCES.get(config.pairs.source)
-        if pair_source is None:                 # an unknown name: find_pairs says so
-            return None
-    return SamePairs(pair_source)
-
-
 FitOnce = Callable[..., tuple]      # estimator.fit._fit: (survey, config, pairs, heading, pair_source,
                                     # dvl_tau_s, summary=...) -> (Estimate or PassSummary, report)
 
@@ -110,9 +72,9 @@ def fit_variance_components(survey, config: FitConfig, pairs, start: float, head
     # the last pass computes the covariance. With weights.correlated_noise the first pass runs
     # without the inflation, and each later pass inflates by the DVL noise correlation time that the
     # previous pass's A2 residuals show (see estimator.fit._fit). Passes before the last hand on a
-    # PassSummary, not an Estimate, and all passes share one pair search (SamePairs)
+    # PassSummary, not an Estimate; the passes share one pair search, as they share the observations
+    # and bases (estimator.fit_memo: the passes change only fields no pair source reads)
     base = config.replace(**{"weights.variance_iterations": 0, "uncertainty.covariance": False})
-    pair_source = _pair_source_once(config, pairs, pair_source)
     correlated = config.weights.correlated_noise
     passes = config.weights.variance_iterations
     est, report = fit_once(survey, base.replace(**{"weights.correlated_noise": False}), pairs, heading,

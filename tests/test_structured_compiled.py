@@ -189,7 +189,6 @@ def test_a_variance_pass_summary_carries_what_the_estimate_would():
 def test_the_variance_passes_search_the_pairs_once():
     from estimator.fit import fit
     from estimator.pairs.sources import track_pairs
-    from estimator.variance_passes import SamePairs
 
     calls = []
 
@@ -200,12 +199,3 @@ def test_the_variance_passes_search_the_pairs_once():
     config = method_preset("matched").replace(**{"pairs.source": "track", "uncertainty.covariance": False})
     est = fit(SYN.survey, config, pair_source=counted)
     assert len(calls) == 1 and est.diagnostics["variance_iterations"] == 2
-    # the passes' own fields do not count; any other field, another survey or given pairs run it anew
-    once = SamePairs(counted)
-    prep = prepare(SYN.survey, config)
-    first = once(SYN.survey, prep.obs, config, None)
-    assert once(SYN.survey, prep.obs, config.replace(**{"weights.sigma_position_m": 3.0,
-                                                        "weights.correlated_noise": True}), None) is first
-    assert len(calls) == 2
-    once(SYN.survey, prep.obs, config.replace(**{"pairs.max_count": 7}), None)
-    assert len(calls) == 3
