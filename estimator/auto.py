@@ -36,9 +36,10 @@ rates, keeping the one whose score is lower.
 The choices and every candidate's score go into ``estimate.diagnostics["auto"]``. Nothing but the
 survey and the fit is read; never the truth.
 
-What the fits share, with the same numbers as fitting each alone: one pair search (:class:`SharedPairs`;
-the pairs depend on the soundings and ``config.pairs``, not on a candidate's splines or σ's), where
-the some 60 fits of a selection (3 variance passes per candidate) would each repeat it; the held-out
+What the fits share, with the same numbers as fitting each alone: one pair search per set of
+soundings (the fits of one ``fit()`` call share it through :mod:`estimator.fit_memo`: the pairs
+depend on the soundings and ``config.pairs``, not on a candidate's splines or σ's), where the some
+60 fits of a selection (3 variance passes per candidate) would each repeat it; the held-out
 refits take the candidate's pairs without the ``"given"`` source's closing-rate search, whose rate
 only starts an outer loop they start from the candidate's heading; and the final fit, the chosen
 candidate but for its uncertainty, runs only its last variance pass (:meth:`Scorer.final_fit`).
@@ -62,7 +63,6 @@ from estimator.auto_cv import held_out_displacement_rms_m
 from estimator.config import FitConfig
 from estimator.errors import EstimatorError
 from estimator.io import Survey
-from estimator.pairs.sources import find_pairs
 from estimator.pairs.types import LoopPairs
 
 # fit_once(survey, config, pairs, heading, pair_source) -> (Estimate, pair report);
@@ -97,40 +97,6 @@ def stated_map_rms_m(estimate) -> float:
 def candidate_key(config: FitConfig) -> tuple[int, int, float]:
     """What tells the selection's candidates apart: (position, heading elements, sounding interval)."""
     return config.position_elements, config.heading_elements, config.sounding_interval_s
-
-
-@dataclass
-class SharedPairs:
-    """The pair source of every fit of one selection (a :class:`~estimator.pairs.types.PairSource`):
-    the caller's ``source`` (None: the one ``config.pairs.source`` names), run once for each distinct
-    set of soundings and pair settings, and its pairs and report handed to every later fit that asks
-    again. The candidates differ in their splines and σ's, which no pair source reads (it reads the
-    soundings, ``config.pairs`` and μ4, μ5), so each of the selection's some 60 fits would otherwise
-    repeat the same closing-rate search (or multibeam alignment). The soundings are keyed by their
-    settings and checked by their times and pings: the same soundings, the same pairs."""
-
-    source: Any = None
-    cache: dict[tuple, tuple[np.ndarray, np.ndarray, Any]] = field(default_factory=dict)
-    runs: int = 0
-
-    def __call__(self, survey: Survey, obs, config: FitConfig, given: np.ndarray | None):
-        if given is not None:              # given pairs never reach a source (find_pairs)
-            return find_pairs(survey, obs, config, given, self.source)
-        key = (config.sounding_interval_s, config.screening, config.pairs, config.weights.mu4,
-               config.weights.mu5, config.objectives)
-        hit = self.cache.get(key)
-        if hit is not None and np.array_equal(hit[0], obs.t_s) and np.array_equal(hit[1], obs.ping_index):
-            if isinstance(hit[2], EstimatorError):
-                raise hit[2]
-            return hit[2]
-        self.runs += 1
-        try:
-            found = find_pairs(survey, obs, config, None, self.source)
-        except EstimatorError as exc:      # no pairs: every fit that asks gets the same error
-            self.cache[key] = (obs.t_s, obs.ping_index, exc)
-            raise
-        self.cache[key] = (obs.t_s, obs.ping_index, found)
-        return found
 
 
 def held_out_pairs(pairs: np.ndarray):
@@ -274,8 +240,7 @@ def fit_auto(survey: Survey, config: FitConfig, pairs, heading, pair_source, fit
     select = off.replace(sounding_interval_s=auto.selection_interval_s,
                          **{"weights.correlated_noise": False, "uncertainty.covariance": True,
                             "uncertainty.samples": 0})
-    shared = SharedPairs(pair_source)
-    scorer = Scorer(survey, fit_once, prepare, pairs, heading, shared, auto.folds, auto.block_s)
+    scorer = Scorer(survey, fit_once, prepare, pairs, heading, pair_source, auto.folds, auto.block_s)
     pe = he = ladder[0]
     for _ in range(len(ladder)):      # coordinate descent; each round moves or stops
         old = (pe, he)

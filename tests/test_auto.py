@@ -12,7 +12,7 @@ import pytest
 
 from benchmarks.problems import Motion, make_survey, rigid_rms
 from estimator import fit, method_preset
-from estimator.auto import Scorer, SharedPairs, element_ladder, fit_auto, held_out_pairs, stated_map_rms_m
+from estimator.auto import Scorer, element_ladder, fit_auto, held_out_pairs, stated_map_rms_m
 from estimator.auto_config import AutoConfig
 from estimator.config import ConfigError, FitConfig
 from estimator.errors import EstimatorError
@@ -202,35 +202,21 @@ def test_held_out_blocks_are_predicted_when_the_splines_can_follow_the_motion_an
 
 
 # ---- the selection's shortcuts give the fits they replace, bit for bit ----------------------------
-def test_the_shared_pair_source_runs_once_per_soundings_and_settings():
-    runs = []
+def test_the_selection_searches_the_pairs_once_per_set_of_soundings(noisy):
+    from estimator.pairs.sources import track_pairs
 
-    def source(survey, obs, config, given):
-        runs.append(config.pairs.cap_m)
-        if config.pairs.cap_m > 50:
-            raise EstimatorError("no late sounding near the early track")
-        return ("pairs", obs.t_s.size), None
+    calls = []
 
-    def obs(n):
-        return SimpleNamespace(t_s=np.arange(float(n)), ping_index=np.arange(n))
+    def counted(survey, obs, config, given):
+        calls.append((config.sounding_interval_s, obs.n))
+        return track_pairs(survey, obs, config, given)
 
-    shared = SharedPairs(source)
-    paper = method_preset("paper")
-    first = shared(None, obs(10), paper, None)
-    # other splines and σ's (what the candidates vary) do not reach the source: the same pairs
-    other = paper.replace(position_elements=9, **{"weights.sigma_position_m": 3.0})
-    again = shared(None, obs(10), other, None)
-    assert again is first and len(runs) == 1
-    # other soundings, another interval or other pair settings: the source runs again
-    shared(None, obs(11), paper, None)
-    shared(None, obs(10), paper.replace(sounding_interval_s=4.0), None)
-    shared(None, obs(10), paper.replace(**{"pairs.cap_m": 20.0}), None)
-    assert len(runs) == shared.runs == 4
-    # a failure is remembered too: the same error, not a second search
-    for _ in range(2):
-        with pytest.raises(EstimatorError, match="no late sounding"):
-            shared(None, obs(10), paper.replace(**{"pairs.cap_m": 60.0}), None)
-    assert shared.runs == 5
+    config = method_preset("auto").replace(**{"auto.min_span_s": 150.0, "uncertainty.samples": 0,
+                                             "pairs.source": "track"})
+    est = fit(noisy.survey, config, pair_source=counted)
+    # every candidate and its variance passes: some tens of fits, one search per set of soundings
+    assert len(est.diagnostics["auto"]["candidates"]) > 1
+    assert len(calls) == len(set(calls)) <= 2
 
 
 def test_the_held_out_refits_without_the_given_pairs_rate_search_score_the_same(noisy):
@@ -263,7 +249,7 @@ def test_the_final_fit_runs_only_the_last_variance_pass_and_gives_the_whole_fit(
         calls.append(config)
         return fit(survey, config, pairs=pairs, heading=heading, pair_source=pair_source), None
 
-    scorer = Scorer(noisy.survey, fit_once, prepare, None, None, SharedPairs(), 4, 120.0)
+    scorer = Scorer(noisy.survey, fit_once, prepare, None, None, None, 4, 120.0)
     scorer.fit_and_score(scored)
     short, _ = scorer.final_fit(auto, scored)
     assert calls[-1].weights.variance_iterations == 0            # one pass, not three
