@@ -46,7 +46,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from estimator import dvl_screen, robust
 from estimator.errors import EstimatorError
@@ -91,7 +91,7 @@ def threshold(false_flag_probability: float, dims: int = 3) -> float:
     p = false_flag_probability
     if isinstance(p, bool) or not isinstance(p, int | float) or not (0 < p < 1):
         raise EstimatorError(f"false_flag_probability = {p!r}: must be a number in (0, 1)")
-    return float(np.sqrt(chi2.isf(p, dims)))
+    return float(np.sqrt(chdtri(dims, p)))   # scipy.stats.chi2.isf(p, dims), bit for bit, without scipy.stats
 
 
 def inertial_ice_velocity(survey: Survey) -> tuple[np.ndarray, np.ndarray, object]:

@@ -3,9 +3,10 @@
 A fit in a fresh process cost three times a warm one (0.32 s against 0.105 s for ``paper`` at
 n ≈ 1 250). numba builds its compiler's type registries on the first call of any compiled kernel
 (≈ 0.15 s idle, whatever the kernel) and then reads each kernel from its on-disk cache (a few ms
-each); ``scipy.signal`` (the Savitzky–Golay smoother of
-:func:`estimator.uncertainty.dvl_noise_correlation_s`) is imported on first use; and the BLAS
-thread controller scans the loaded libraries once. :func:`preload` does all of it where the
+each); the Savitzky–Golay smoother of :func:`estimator.uncertainty.dvl_noise_correlation_s`
+(:mod:`estimator.savgol`, which spares the process ``scipy.signal`` and the ``scipy.stats`` it
+loads: ≈ 0.3 s) is imported on first use; and the BLAS thread controller scans the loaded
+libraries once. :func:`preload` does all of it where the
 estimator's solvers are imported anyway, so the first fit runs as the second does, while an
 ``import estimator`` that fits nothing (``--help``, reading a survey) still loads no numba.
 
@@ -44,8 +45,8 @@ _SEARCH_KERNELS = (
 
 
 def preload() -> None:
-    """Load the fit's compiled kernels from numba's cache, ``scipy.signal`` and the BLAS controller."""
-    import scipy.signal  # noqa: F401 - savgol_filter, imported by the first fit otherwise
+    """Load the fit's compiled kernels from numba's cache, :mod:`estimator.savgol` and the BLAS controller."""
+    import estimator.savgol  # noqa: F401 - savgol_filter, imported by the first fit otherwise
 
     lower = np.asfortranarray(np.ones((2, 3)))     # (u + 1, m) as cholesky_banded returns it
     for solve in (banded.forward, banded.backward):

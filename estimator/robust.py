@@ -62,10 +62,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import quad
-from scipy.stats import median_abs_deviation, norm
 
 from estimator.errors import EstimatorError
+
+#: ``scipy.special.ndtri(0.75)``, the normal's quartile: the scale of ``scipy.stats.median_abs_deviation
+#: (scale="normal")``, by which :func:`mad_scale` divides (as SciPy does, bit for bit); written out so that
+#: the fit does not import scipy.stats (≈ 0.3 s of a process's start-up)
+NORMAL_MAD_SCALE = 0.6744897501960817
 
 #: the weight below which :func:`rejected` flags a residual
 DEFAULT_MIN_WEIGHT = 0.25
@@ -286,12 +289,16 @@ def mad_scale(z, *, floor: float = 1e-12) -> float:
         raise EstimatorError("z is empty: no scale can be estimated")
     if not (np.isfinite(floor) and floor > 0):
         raise EstimatorError(f"floor = {floor!r}: must be a finite number > 0")
-    return max(float(median_abs_deviation(arr, scale="normal")), float(floor))
+    mad = np.median(np.abs(arr - np.median(arr))) / NORMAL_MAD_SCALE   # median_abs_deviation(scale="normal")
+    return max(float(mad), float(floor))
 
 
 def asymptotic_efficiency(loss: str | RobustLoss, c: float | None = None) -> float:
     """Asymptotic efficiency at the normal, ``(E[psi'(Z)])² / E[psi(Z)²]``, Z ~ N(0, 1), with
     ``E[psi'(Z)] = E[Z psi(Z)]`` (Stein's identity; psi is absolutely continuous). By quadrature."""
+    from scipy.integrate import quad   # here, not at import: the fit never calls this
+    from scipy.stats import norm
+
     lo = get_loss(loss, c)
 
     def f(z: float) -> float:

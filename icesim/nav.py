@@ -62,7 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.signal import cont2discrete, lfilter
+from icesim.lti import cont2discrete, lfilter   # scipy.signal's, bit for bit, without importing it
 
 from estimator.frames import wrap_rad
 from estimator.io import NavRecord
