@@ -296,7 +296,7 @@ def mad_scale(z, *, floor: float = 1e-12) -> float:
 def asymptotic_efficiency(loss: str | RobustLoss, c: float | None = None) -> float:
     """Asymptotic efficiency at the normal, ``(E[psi'(Z)])² / E[psi(Z)²]``, Z ~ N(0, 1), with
     ``E[psi'(Z)] = E[Z psi(Z)]`` (Stein's identity; psi is absolutely continuous). By quadrature."""
-    from scipy.integrate import quad   # here, not at import: the fit never calls this
+    from scipy.integrate import quad  # here, not at import: the fit never calls this
     from scipy.stats import norm
 
     lo = get_loss(loss, c)

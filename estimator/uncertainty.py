@@ -293,7 +293,7 @@ def dvl_noise_correlation_s(residual: np.ndarray, t_s: np.ndarray,
     1.4 s at 120 s (docs/method.md). Uses neither the truth nor a stated block length. Soundings
     are taken as equally spaced at their median interval (a dropout's gap shortens the estimate
     slightly). Fewer than 4 windows' worth of rows: the median interval."""
-    from estimator.savgol import savgol_filter   # scipy.signal.savgol_filter, bit for bit, without scipy.signal
+    from estimator.savgol import savgol_filter  # scipy.signal's, bit for bit, without importing it
 
     r = np.asarray(residual, dtype=np.float64).reshape(len(t_s), -1)
     interval = float(np.median(np.diff(t_s))) if len(t_s) > 1 else 1.0

@@ -54,7 +54,7 @@ def lfilter(b, a, x, axis: int = -1, zi=None):
     else:
         state = np.moveaxis(np.asarray(zi, dtype=float), axis, 0).reshape(-1).copy()
         if state.size != rows.shape[1]:
-            raise ValueError(f"zi has {state.size} values: expected {rows.shape[1]} (one per filtered series)")
+            raise ValueError(f"zi has {state.size} values: expected {rows.shape[1]} (one per series)")
     out = np.empty_like(rows)
     for j in range(rows.shape[1]):     # per series, in Python floats: the same IEEE operations
         z = float(state[j])

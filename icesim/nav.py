@@ -62,11 +62,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from icesim.lti import cont2discrete, lfilter   # scipy.signal's, bit for bit, without importing it
 
 from estimator.frames import wrap_rad
 from estimator.io import NavRecord
 from icesim.ins_grades import G_M_S2, InsGrade, grade
+from icesim.lti import cont2discrete, lfilter  # scipy.signal's, bit for bit, without importing it
 from icesim.sections import Nav
 
 

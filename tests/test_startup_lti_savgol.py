@@ -48,7 +48,8 @@ def test_cont2discrete_is_scipys(seed, m, p, dt):
     rng = np.random.default_rng(seed)
     a, b = rng.standard_normal((m, m)) * 10.0 ** rng.uniform(-4, 0), rng.standard_normal((m, p))
     system = (a, b, np.eye(m), np.zeros((m, p)))
-    ours, ref = lti.cont2discrete(system, dt, method="zoh"), scipy.signal.cont2discrete(system, dt, method="zoh")
+    ours = lti.cont2discrete(system, dt, method="zoh")
+    ref = scipy.signal.cont2discrete(system, dt, method="zoh")
     assert all(np.array_equal(u, v) for u, v in zip(ours[:4], ref[:4], strict=True)) and ours[4] == ref[4]
 
 
@@ -57,7 +58,7 @@ def test_lti_refuses_what_it_does_not_implement():
         lti.cont2discrete((np.eye(2), np.ones((2, 1)), np.eye(2), np.zeros((2, 1))), 1.0, method="bilinear")
     with pytest.raises(ValueError, match="b has 2 and a has 2"):
         lti.lfilter([1.0, 0.5], [1.0, -0.5], np.ones(5))
-    with pytest.raises(ValueError, match="zi has 3 values: expected 2"):
+    with pytest.raises(ValueError, match="zi has 3 values: expected 2 "):
         lti.lfilter([1.0], [1.0, -0.5], np.ones((5, 2)), axis=0, zi=np.ones((1, 3)))
 
 
@@ -67,7 +68,8 @@ def test_savgol_filter_is_scipys(seed, window, order, extra, columns):
     rng = np.random.default_rng(seed)
     x = rng.standard_normal((window + extra, columns)) * 10.0 ** rng.uniform(-3, 3)
     assert np.array_equal(savgol_coeffs(window, order), scipy.signal.savgol_coeffs(window, order))
-    assert np.array_equal(savgol_filter(x, window, order, axis=0), scipy.signal.savgol_filter(x, window, order, axis=0))
+    ref = scipy.signal.savgol_filter(x, window, order, axis=0)
+    assert np.array_equal(savgol_filter(x, window, order, axis=0), ref)
     assert np.array_equal(savgol_filter(x.T, window, order), scipy.signal.savgol_filter(x.T, window, order))
 
 
@@ -84,7 +86,7 @@ def test_threshold_is_the_chi_quantile_of_scipy_stats(p, dims):
 
 
 def test_threshold_still_names_a_bad_probability():
-    with pytest.raises(EstimatorError, match="false_flag_probability = 1.5"):
+    with pytest.raises(EstimatorError, match=r"false_flag_probability = 1\.5"):
         threshold(1.5)
 
 
