@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import gc
 import hashlib
 import json
 import math
@@ -362,10 +363,22 @@ def json_safe(row: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m experiments.run`` (``iceberg-run``): one run, printed as JSON or a summary."""
+    """``python -m experiments.run`` (``iceberg-run``): one run, printed as JSON or a summary.
+
+    The cyclic garbage collector is off for the call: a run's start-up imports NumPy, SciPy,
+    numba, trimesh and the project (≈ 1 400 modules, ≈ 200 000 objects), during which CPython's
+    collector would run ≈ 340 times, each pass over every object built so far (≈ 0.2 s of the
+    start-up); the simulation and the fit allocate almost no cyclic garbage (no collection in a
+    ``paper`` fit), and reference counting frees everything else as before. Restored on return."""
     from estimator.commandline import run
 
-    return run(_main, argv)
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return run(_main, argv)
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def _build_parser():

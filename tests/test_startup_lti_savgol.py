@@ -2,8 +2,9 @@
 ``cont2discrete`` and first-order ``lfilter``), ``estimator.savgol`` (``scipy.signal.savgol_filter``),
 the χ quantile of ``estimator.ping_robust.threshold`` (``scipy.stats.chi2.isf``) and
 ``estimator.robust.mad_scale`` (``scipy.stats.median_abs_deviation``). Each is compared with
-``array_equal`` (not a tolerance) on drawn inputs; and a simulation and a fit load neither
-``scipy.signal`` nor ``scipy.stats``."""
+``array_equal`` (not a tolerance) on drawn inputs; a simulation and a fit load neither
+``scipy.signal`` nor ``scipy.stats``; and ``experiments.run``'s command, which runs with the cyclic
+garbage collector off, hands it back as it found it."""
 
 import json
 import math
@@ -112,3 +113,19 @@ print(json.dumps([m for m in ("scipy.signal", "scipy.stats") if m in sys.modules
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout.strip().splitlines()[-1]) == []
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_the_run_command_gives_the_collector_back_as_it_found_it(enabled, capsys):
+    import gc
+
+    from experiments.run import main
+
+    was = gc.isenabled()
+    (gc.enable if enabled else gc.disable)()
+    try:
+        assert main(["--scenario", "no-such-scenario"]) == 2     # a usage error, reported and returned
+        assert gc.isenabled() is enabled
+    finally:
+        (gc.enable if was else gc.disable)()
+    assert "no-such-scenario" in capsys.readouterr().err
