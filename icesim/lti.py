@@ -58,14 +58,13 @@ def lfilter(b, a, x, axis: int = -1, zi=None):
     out = np.empty_like(rows)
     for j in range(rows.shape[1]):     # per series, in Python floats: the same IEEE operations
         z = float(state[j])
-        col = out[:, j]
-        values = rows[:, j].tolist()
-        ys = [0.0] * len(values)
-        for k, v in enumerate(values):
+        ys: list[float] = []
+        keep = ys.append
+        for v in rows[:, j].tolist():
             y = z + b0 * v
-            ys[k] = y
+            keep(y)
             z = v * 0.0 - y * a1
-        col[:] = ys
+        out[:, j] = ys
         state[j] = z
     y = np.moveaxis(out.reshape(xm.shape), 0, axis)
     if zi is None:
