@@ -44,12 +44,14 @@ from icesim.mission_plan import envelope
 from icesim.motion import IcebergMotion
 from icesim.scenario import Scenario, ScenarioError
 from icesim.section_checks import check_bool, check_positive, fail
+from icesim.sensors import cast_rays_2d, cross_section_b_m
 
 TRACKS = ("partial", "depth", "transit")
 MAX_HOURS_AFTER = 48.0
 _BEARING_STEP_M = 1.0  # the loop is sampled this finely to find the start bearing
 _TRANSIT_ITERATIONS = 20  # pushes of a transit line out to the stand-off
 _TRANSIT_TOLERANCE_M = 0.01
+_TRANSIT_CHECK_M = 5.0  # the transit's DVL reach is checked this often (m of track)
 
 
 @dataclass(frozen=True)
@@ -212,9 +214,10 @@ def plan_return(sc: Scenario, plan: ReturnPlan, outline: shapely.Polygon, mesh: 
                           _nav_duration_s(length, loop.speed_m_s, clock), loop.side_sign, start_m=s0)
     arc = ArcMission(loop.tck, loop.u_of_s, loop.loop_length_m, loop.speed_m_s, loop.depth_m, 1.0,
                      loop.side_sign, start_m=s0)
+    half_t = 0.5 * min(plan.length_m, loop.loop_length_m / 3.0) / loop.speed_m_s
+    ends = arc.pos_b_m(np.array([-half_t, half_t]))[:, :2]
+    direction = (ends[1] - ends[0]) / np.linalg.norm(ends[1] - ends[0])  # the face's chord, as travelled
     mid = arc.pos_b_m(np.zeros(1))[0, :2]
-    v = arc.vel_b_m_s(np.zeros(1))[0, :2]
-    direction = v / np.linalg.norm(v)
     away = -loop.side_sign * np.array([-direction[1], direction[0]])  # from the ice (opposite the look)
     ice = envelope(outline, mesh, depth, depth)
     start = mid - 0.5 * plan.length_m * direction
@@ -228,9 +231,22 @@ def plan_return(sc: Scenario, plan: ReturnPlan, outline: shapely.Polygon, mesh: 
         fail("return.start_bearing_deg", plan.start_bearing_deg,
              f"no straight transit of return.length_m = {plan.length_m} m keeps the stand-off "
              f"{vehicle.standoff_m} m there; pick another bearing or a shorter transit")
-    return TransitMission((float(start[0]), float(start[1])), (float(direction[0]), float(direction[1])),
+    path = TransitMission((float(start[0]), float(start[1])), (float(direction[0]), float(direction[1])),
                           loop.speed_m_s, depth, _nav_duration_s(plan.length_m, loop.speed_m_s, clock),
                           loop.side_sign, plan.length_m)
+    # the DVL's look axis (to the ice side, normal to the track) must find ice all along: checked
+    # every few metres here, before the DVL is simulated (a miss there is slow to find)
+    t = np.append(np.arange(0.0, path.duration_s, _TRANSIT_CHECK_M / path.speed_m_s), path.duration_s)
+    look = np.broadcast_to(-away, (t.size, 2))
+    reach = cast_rays_2d(path.pos_b_m(t)[:, :2], look, cross_section_b_m(mesh, depth), chunk=64,
+                         reach=sc.dvl.max_range_m)
+    if not np.all(reach <= sc.dvl.max_range_m):
+        k = int(np.argmax(~(reach <= sc.dvl.max_range_m)))
+        fail("return.length_m", plan.length_m,
+             f"the transit (return.track = 'transit', return.start_bearing_deg = {plan.start_bearing_deg}) "
+             f"leaves the DVL's range of the ice {t[k] * path.speed_m_s:.0f} m along it (dvl.max_range_m "
+             f"= {sc.dvl.max_range_m} m): shorten it or pick a flatter face")
+    return path
 
 
 __all__ = ["ArcMission", "ReturnPlan", "ScenarioError", "ShiftedMotion", "TransitMission", "plan_return",
