@@ -95,7 +95,7 @@ def simulate_return(scenario: Scenario | str | Path, seed: int,
     mapping_t = aborted_mission(world.mission, sc.faults, sc.nav.rate_hz).duration_s  # T, as flown
     offset = mapping_t + plan.delay_s
     motion = ShiftedMotion(world.motion, offset)
-    path = plan_return(sc, plan, world.outline, world.mesh)
+    path = plan_return(sc, plan, world.outline, world.mesh, world.mission)
     rngs = return_streams(seed)
     noise = not noise_free
     speed = path.speed_m_s

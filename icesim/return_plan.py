@@ -189,10 +189,13 @@ def start_arc_m(loop: Mission, bearing_rad: float) -> float:
     return float(s[int(np.argmin(np.abs(gap)))])
 
 
-def plan_return(sc: Scenario, plan: ReturnPlan, outline: shapely.Polygon, mesh: trimesh.Trimesh
-                ) -> MissionPath:
+def plan_return(sc: Scenario, plan: ReturnPlan, outline: shapely.Polygon, mesh: trimesh.Trimesh,
+                mapping: MissionPath | None = None) -> MissionPath:
     """The return's path in b for scenario ``sc`` around the keel ``mesh`` (waterline ``outline``).
-    ScenarioError naming the key for a depth below the keel or a transit that meets the ice."""
+    ``mapping``: the mapping survey's mission; when it is a constant-stand-off loop at the return's
+    depth, stand-off and speed, its loop is the return's (the same loop, not built twice).
+    ScenarioError naming the key for a depth below the keel or a transit that meets the ice or
+    leaves the DVL's range."""
     veh = sc.vehicle
     depth = veh.depth_m if plan.depth_m is None else float(plan.depth_m)
     if plan.track == "depth" and depth == veh.depth_m:
@@ -205,7 +208,11 @@ def plan_return(sc: Scenario, plan: ReturnPlan, outline: shapely.Polygon, mesh: 
                       speed_m_s=veh.speed_m_s if plan.speed_m_s is None else float(plan.speed_m_s),
                       standoff_range_m=(0.0, 0.0), depth_range_m=(0.0, 0.0), speed_range_m_s=(0.0, 0.0),
                       loops=1, loop_depths_m=())
-    loop = Mission.from_outline(envelope(outline, mesh, depth, depth), vehicle, sc.nav.rate_hz)
+    same = (type(mapping) is Mission and not veh.varies and veh.loops == 1 and not veh.loop_depths_m
+            and (vehicle.depth_m, vehicle.standoff_m, vehicle.speed_m_s) == (veh.depth_m, veh.standoff_m,
+                                                                            veh.speed_m_s))
+    loop = mapping if same else Mission.from_outline(envelope(outline, mesh, depth, depth), vehicle,
+                                                     sc.nav.rate_hz)
     s0 = start_arc_m(loop, plan.start_bearing_rad)
     clock = sc.nav.rate_hz
     if plan.track in ("partial", "depth"):

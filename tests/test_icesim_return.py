@@ -16,7 +16,7 @@ from estimator.frames import rot_z
 from estimator.io.epoch import iso_at, parse_epoch_utc
 from icesim.mission_plan import envelope
 from icesim.return_mission import simulate_return
-from icesim.return_plan import ReturnPlan
+from icesim.return_plan import ReturnPlan, plan_return
 from icesim.return_truth import read_return_truth, write_return_truth
 from icesim.scenario import ScenarioError, load
 from icesim.simulate import build_world, simulate
@@ -129,6 +129,17 @@ def test_partial_track_runs_its_length_from_its_bearing(ret):
     q0 = truth.vehicle_pos_b_m[0]
     assert _bearing_gap(q0, PLAN["start_bearing_deg"]) <= 1.0 / np.hypot(*q0[:2])
     np.testing.assert_array_equal(truth.vehicle_pos_b_m[:, 2], SCENARIO.vehicle.depth_m)
+
+
+def test_the_mapping_loop_reused_is_the_loop_built_again():
+    world = build_world(SCENARIO, SEED)
+    for plan in (ReturnPlan(**PLAN), ReturnPlan(**{**PLAN, "track": "transit", "length_m": 120.0})):
+        built = plan_return(SCENARIO, plan, world.outline, world.mesh)
+        reused = plan_return(SCENARIO, plan, world.outline, world.mesh, world.mission)
+        t = np.linspace(0.0, built.duration_s, 500)
+        assert reused.duration_s == built.duration_s
+        np.testing.assert_array_equal(reused.pos_b_m(t), built.pos_b_m(t))
+        np.testing.assert_array_equal(reused.vel_b_m_s(t), built.vel_b_m_s(t))
 
 
 def test_depth_track_runs_at_its_depth():
