@@ -27,7 +27,7 @@ whether or not a return is simulated; the same scenario, seed and keys give the 
 survey bit for bit.
 
 Command line (writes ``return_survey.nc``, ``return_truth.nc`` and the truth's TUM trajectories
-into ``--out``; ``--mapping`` also the mapping ``survey.nc`` and ``survey.truth.nc``)::
+into ``--out``; ``--mapping`` also the mapping ``survey.nc``, ``survey.truth.nc`` and its TUM)::
 
     python -m icesim.return_mission --scenario paper --seed 0 --out DIR \\
         --set return.hours_after=4 --set return.track=transit [--mapping]
@@ -187,6 +187,7 @@ outputs (in --out):
   return_truth.nc           its truth: vehicle pose in b, iceberg pose and rates in NED (group /truth)
   return_truth.*.tum        the true trajectories as TUM (iceberg in NED, vehicle in b)
   survey.nc, survey.truth.nc  with --mapping: the mapping survey of the same scenario and seed
+  survey.truth.*.tum        with --mapping: the mapping truth's trajectories as TUM
 
 examples:
   python -m icesim.return_mission --scenario paper --seed 0 --out /tmp/ret --mapping
@@ -251,6 +252,7 @@ def _main(argv: Sequence[str] | None) -> int:
         m_survey, m_truth = simulate(scenario, seed, noise_free=args.noise_free)
         write_survey(m_survey, out / "survey.nc")
         write_truth(m_truth, out / "survey.truth.nc")
+        write_truth_tum(m_truth, out, stem="survey.truth")
     heading = float(np.degrees(truth.motion_heading_rad[0])) % 360.0
     drift = float(np.linalg.norm(truth.motion_pos_ned_m[0, :2]))
     print(f"{scenario.name} seed {seed}: return {plan.track} of {truth.attrs['duration_s']:.1f} s, "

@@ -17,8 +17,9 @@ as a mapping to :meth:`ReturnPlan.from_mapping`; they are not part of the mappin
 - ``start_bearing_deg`` (default 0): where the track starts (partial, depth) or passes closest
   (transit): the point of the loop whose bearing from b's origin, clockwise from b's x axis, is
   nearest to this.
-- ``length_m`` (m, default 500): the track's length; a partial circuit at most one loop (a full
-  circuit is ``length_m`` = the loop's length or more: it is then cut to exactly one loop).
+- ``length_m`` (m, default 500): the track's length relative to the ice. A circuit longer than the
+  loop keeps circling (a full circuit with the mapping survey's overlap: the loop's length, in the
+  truth's ``attrs["loop_length_m"]``, + ``vehicle.overlap_m``).
 - ``depth_m``, ``standoff_m``, ``speed_m_s``: unset (default) takes the scenario's ``vehicle.*``.
 - ``multibeam`` (default false): simulate the multibeam (the scenario's ``[multibeam]`` table,
   whether or not the mapping survey had it on).
@@ -216,9 +217,8 @@ def plan_return(sc: Scenario, plan: ReturnPlan, outline: shapely.Polygon, mesh: 
     s0 = start_arc_m(loop, plan.start_bearing_rad)
     clock = sc.nav.rate_hz
     if plan.track in ("partial", "depth"):
-        length = min(plan.length_m, loop.loop_length_m)
         return ArcMission(loop.tck, loop.u_of_s, loop.loop_length_m, loop.speed_m_s, loop.depth_m,
-                          _nav_duration_s(length, loop.speed_m_s, clock), loop.side_sign, start_m=s0)
+                          _nav_duration_s(plan.length_m, loop.speed_m_s, clock), loop.side_sign, start_m=s0)
     arc = ArcMission(loop.tck, loop.u_of_s, loop.loop_length_m, loop.speed_m_s, loop.depth_m, 1.0,
                      loop.side_sign, start_m=s0)
     half_t = 0.5 * min(plan.length_m, loop.loop_length_m / 3.0) / loop.speed_m_s

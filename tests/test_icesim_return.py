@@ -129,6 +129,14 @@ def test_partial_track_runs_its_length_from_its_bearing(ret):
     q0 = truth.vehicle_pos_b_m[0]
     assert _bearing_gap(q0, PLAN["start_bearing_deg"]) <= 1.0 / np.hypot(*q0[:2])
     np.testing.assert_array_equal(truth.vehicle_pos_b_m[:, 2], SCENARIO.vehicle.depth_m)
+    # a circuit longer than the loop keeps circling: it ends where it began + the excess
+    loop = truth.attrs["loop_length_m"]
+    _, full = simulate_return(SCENARIO, SEED, {**PLAN, "length_m": loop + 60.0})
+    v = np.linalg.norm(full.vehicle_vel_b_m_s[:, :2], axis=1)
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(full.motion_t_s))])
+    assert loop + 60.0 - 1e-6 <= s[-1] <= loop + 60.0 + step + 1e-6
+    k = int(np.searchsorted(s, loop))
+    np.testing.assert_allclose(full.vehicle_pos_b_m[k], truth.vehicle_pos_b_m[0], rtol=0, atol=step)
 
 
 def test_the_mapping_loop_reused_is_the_loop_built_again():
@@ -220,7 +228,8 @@ def test_cli_writes_the_return_and_the_mapping(tmp_path):
                "return.length_m=200", "--set", "return.hours_after=1", "--mapping", "--out", str(tmp_path))
     assert res.returncode == 0, res.stderr
     for name in ("return_survey.nc", "return_truth.nc", "return_truth.vehicle_in_b.tum",
-                 "return_truth.iceberg_in_ned.tum", "survey.nc", "survey.truth.nc"):
+                 "return_truth.iceberg_in_ned.tum", "survey.nc", "survey.truth.nc",
+                 "survey.truth.vehicle_in_b.tum"):
         assert (tmp_path / name).is_file(), name
     survey, _ = simulate_return(load("small").with_overrides({"multibeam.enabled": False}), 2,
                                     {"length_m": 200, "hours_after": 1})
