@@ -16,15 +16,17 @@ The vehicle (:func:`icesim.return_plan.plan_return`: a partial circuit, another 
 has its own INS/DVL navigation with the scenario's nav error model (:func:`icesim.nav.nav_error`),
 GPS fixes at its deployment (the first nav sample) and recovery (the last) only
 (:func:`icesim.nav.make_nav_record`; the recorded ``pos_ned_m`` is back-smoothed between them, as
-the mapping survey's), the scenario's DVL (ranges and velocities on the ice:
+the mapping survey's; their errors, σ ``return.gps_fix_sigma_m``, by :mod:`icesim.nav_faults`), the
+scenario's DVL (ranges and velocities on the ice:
 :func:`icesim.sensors.simulate_dvl`, or the beam model of :mod:`icesim.dvl_beams`) and, with
-``return.multibeam = true``, its multibeam. No ``[faults]`` are applied.
+``return.multibeam = true``, its multibeam. No ``[faults]`` are applied (the fixes' errors are
+``return.gps_fix_sigma_m``'s).
 
 Random streams: the return draws from ``SeedSequence(seed, spawn_key=(9,))``, the tenth child of
 the seed after the mapping survey's nine (:data:`icesim.simulate.STREAMS`), split into nav, dvl,
-multibeam and sensor_errors. The mapping survey draws nothing from it, so it is bit-identical
-whether or not a return is simulated; the same scenario, seed and keys give the same return
-survey bit for bit.
+multibeam, sensor_errors and gps_fix (drawn from only when ``return.gps_fix_sigma_m`` > 0). The
+mapping survey draws nothing from it, so it is bit-identical whether or not a return is simulated;
+the same scenario, seed and keys give the same return survey bit for bit.
 
 Command line (writes ``return_survey.nc``, ``return_truth.nc`` and the truth's TUM trajectories
 into ``--out``; ``--mapping`` also the mapping ``survey.nc``, ``survey.truth.nc`` and its TUM)::
@@ -47,9 +49,10 @@ import numpy as np
 from estimator.io import Survey
 from estimator.io.epoch import iso_at, parse_epoch_utc
 from icesim.dvl_beams import apply_scale_factor_error, simulate_beam_dvl
+from icesim.fault_sections import Faults
 from icesim.multibeam_errors import apply_multibeam_errors, beam_times_s
 from icesim.nav import make_nav_record, nav_error, path_length_m
-from icesim.nav_faults import aborted_mission
+from icesim.nav_faults import aborted_mission, apply_nav_faults, draw_nav_faults
 from icesim.return_plan import ArcMission, ReturnPlan, ShiftedMotion, plan_return
 from icesim.return_truth import ReturnTruth
 from icesim.scenario import Scenario, ScenarioError, load
@@ -57,7 +60,7 @@ from icesim.sensors import RayMissError, simulate_dvl, simulate_multibeam
 from icesim.shapes import outline_xy
 from icesim.simulate import STREAMS, build_world
 
-RETURN_STREAMS = ("nav", "dvl", "multibeam", "sensor_errors")
+RETURN_STREAMS = ("nav", "dvl", "multibeam", "sensor_errors", "gps_fix")
 
 
 def return_streams(seed: int) -> dict[str, np.random.Generator]:
@@ -109,6 +112,9 @@ def simulate_return(scenario: Scenario | str | Path, seed: int,
     nav_err, stated, rpy_rec = nav_error(sc.nav, t_nav, vel, rpy, rngs["nav"], noise, distance,
                                          speed_m_s=speed, latitude_deg=sc.motion.latitude_deg)
     nav = make_nav_record(t_nav, pos, vel, rpy_rec, nav_err, stated.drift_fraction, stated)
+    gps_faults = Faults(gps_fix_sigma_m=plan.gps_fix_sigma_m)  # the fixes' errors, as the mapping's
+    injected = draw_nav_faults(gps_faults, t_nav, {"gps_fix": rngs["gps_fix"]})
+    nav = apply_nav_faults(nav, injected, gps_faults)
 
     # DVL on the ice (the same models as the mapping survey's)
     try:
@@ -158,6 +164,7 @@ def simulate_return(scenario: Scenario | str | Path, seed: int,
         dvl_range_v_m=dvl.clean_range_v_m,
         dvl_vel_v_m_s=dvl.clean_vel_v_m_s,
         multibeam_point_b_m=np.zeros((0, 0, 3)) if mb is None else mb.point_b_m,
+        gps_fix_error_ned_m=injected.gps_error_ned_m,
         attrs={"seed": seed, "scenario_name": sc.name, "scenario_toml": sc.to_toml(),
                "return_toml": _toml(plan.to_dict()), "track": plan.track,
                "hours_after": float(plan.hours_after), "mapping_duration_s": float(mapping_t),
@@ -180,7 +187,7 @@ EPILOG = """\
 return keys (--set return.KEY=VALUE; see icesim.return_plan):
   hours_after (h, default 3), track = "partial" | "depth" | "transit", start_bearing_deg (in b,
   clockwise from x), length_m (default 500), depth_m, standoff_m, speed_m_s (unset: vehicle.*),
-  multibeam (default false)
+  multibeam (default false), gps_fix_sigma_m (default 0: exact fixes)
 
 outputs (in --out):
   return_survey.nc          the return survey (the standard survey format)

@@ -23,10 +23,15 @@ as a mapping to :meth:`ReturnPlan.from_mapping`; they are not part of the mappin
 - ``depth_m``, ``standoff_m``, ``speed_m_s``: unset (default) takes the scenario's ``vehicle.*``.
 - ``multibeam`` (default false): simulate the multibeam (the scenario's ``[multibeam]`` table,
   whether or not the mapping survey had it on).
+- ``gps_fix_sigma_m`` (m, default 0: exact fixes): σ per horizontal axis of the deployment and
+  recovery fixes' errors, spread by the back-smoothing as the mapping survey's
+  ``faults.gps_fix_sigma_m`` (:mod:`icesim.nav_faults`) and stated in the survey
+  (``nav.gps_sigma_m``).
 
 The vehicle looks at the ice on the scenario's ``vehicle.side`` and runs the loop in the mapping
 survey's sense. Its stand-off, depth and speed are constant (no ``*_range`` variation), it makes
-one pass (no several loops, no surfacing in between) and no ``[faults]`` are applied.
+one pass (no several loops, no surfacing in between) and no ``[faults]`` are applied (its GPS
+fixes' errors are ``return.gps_fix_sigma_m``'s).
 """
 
 from __future__ import annotations
@@ -67,9 +72,11 @@ class ReturnPlan:
     standoff_m: float | None = None
     speed_m_s: float | None = None
     multibeam: bool = False
+    gps_fix_sigma_m: float = 0.0
 
     def __post_init__(self) -> None:
         check_positive("return", self, "hours_after", "length_m")
+        check_positive("return", self, "gps_fix_sigma_m", allow_zero=True)
         if self.hours_after > MAX_HOURS_AFTER:
             fail("return.hours_after", self.hours_after, f"must be at most {MAX_HOURS_AFTER:g} h")
         if self.track not in TRACKS:

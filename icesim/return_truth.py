@@ -61,6 +61,8 @@ _VARS: dict[str, Variable] = {
     "dvl_vel_v_m_s": Variable(("dvl_ping", "axis_v"), "m s-1", "noise-free DVL velocity, vehicle frame"),
     "multibeam_point_b_m": Variable(("mb_ping", "beam", "axis_b"), "m",
                                     "true b-frame point of each multibeam return; NaN = no return"),
+    "gps_fix_error_ned_m": Variable(("gps_fix", "axis_ned"), "m",
+                                    "error of the deployment and recovery GPS fixes"),
 }
 
 _AXES: dict[str, tuple[tuple[str, ...], str]] = {
@@ -83,8 +85,9 @@ class ReturnTruth:
     ``vehicle_yaw_b_rad`` (n,) rad, ``vehicle_vel_b_m_s`` (n, 3) m/s relative to the ice) and in I
     (``vehicle_pos_ned_m``, ``vehicle_vel_ned_m_s``, ``vehicle_rpy_rad`` (n, 3): roll, pitch, yaw in
     I). Per DVL ping (as logged; ``dvl_t_s``): the true ensonified point in b, the noise-free range
-    and velocity (v). ``multibeam_point_b_m`` (P, B, 3), (0, 0, 3) without a multibeam. The
-    outline (b, (k, 2)) and keel mesh are the mapping truth's.
+    and velocity (v). ``multibeam_point_b_m`` (P, B, 3), (0, 0, 3) without a multibeam.
+    ``gps_fix_error_ned_m`` (2, 3) m: the errors of the deployment and recovery fixes. The outline
+    (b, (k, 2)) and keel mesh are the mapping truth's.
 
     ``attrs``: seed, scenario_name, scenario_toml, return_toml (the plan's keys), track,
     hours_after, mapping_duration_s (T, as flown), start_on_mapping_clock_s (T + Δ), duration_s,
@@ -112,6 +115,7 @@ class ReturnTruth:
     dvl_range_v_m: np.ndarray
     dvl_vel_v_m_s: np.ndarray
     multibeam_point_b_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))
+    gps_fix_error_ned_m: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
     attrs: dict[str, Any] = field(default_factory=dict)
 
     def mesh(self):

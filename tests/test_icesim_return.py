@@ -150,6 +150,24 @@ def test_the_mapping_loop_reused_is_the_loop_built_again():
         np.testing.assert_array_equal(reused.vel_b_m_s(t), built.vel_b_m_s(t))
 
 
+def test_gps_fix_errors_are_spread_stated_and_move_nothing_else(ret):
+    survey0, truth0 = ret
+    survey, truth = simulate_return(SCENARIO, SEED, {**PLAN, "gps_fix_sigma_m": 5.0})
+    g = truth.gps_fix_error_ned_m
+    assert g.shape == (2, 3) and np.all(g[:, 2] == 0) and np.all(g[:, :2] != 0)
+    np.testing.assert_array_equal(truth0.gps_fix_error_ned_m, 0.0)
+    np.testing.assert_allclose(survey.nav.gps_pos_ned_m, truth.vehicle_pos_ned_m[[0, -1]] + g, rtol=0,
+                               atol=1e-9)
+    assert survey.nav.gps_sigma_m == 5.0 and survey0.nav.gps_sigma_m is None
+    # the back-smoothing spreads them: a constant g0 plus a ramp to g1
+    t = survey.nav.t_s
+    ramp = g[0] + ((t - t[0]) / (t[-1] - t[0]))[:, None] * (g[1] - g[0])
+    np.testing.assert_allclose(survey.nav.pos_ned_m - survey0.nav.pos_ned_m, ramp, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(survey.dvl.range_v_m, survey0.dvl.range_v_m)
+    np.testing.assert_array_equal(survey.dvl.vel_v_m_s, survey0.dvl.vel_v_m_s)
+    np.testing.assert_array_equal(survey.nav.rpy_rad, survey0.nav.rpy_rad)
+
+
 def test_depth_track_runs_at_its_depth():
     survey, truth = simulate_return(SCENARIO, SEED, {**PLAN, "track": "depth", "depth_m": 55.0})
     np.testing.assert_array_equal(truth.vehicle_pos_b_m[:, 2], 55.0)
@@ -184,6 +202,7 @@ def test_transit_is_straight_at_the_standoff():
     ({"multibeam": 1}, "return.multibeam"),
     ({"track": "depth"}, "return.depth_m"),
     ({"standoff_m": 0.0}, "return.standoff_m"),
+    ({"gps_fix_sigma_m": -2.0}, "return.gps_fix_sigma_m"),
 ])
 def test_bad_keys_are_named(keys, named):
     with pytest.raises(ScenarioError, match=named.replace(".", r"\.")) as err:
@@ -213,7 +232,8 @@ def test_files_round_trip(ret, tmp_path):
     assert back.epoch_utc == survey.epoch_utc and back.attrs["mission"] == "return"
     t2 = read_return_truth(tmp_path / "return_truth.nc")
     for name in ("motion_t_s", "mapping_t_s", "motion_pos_ned_m", "motion_heading_rad", "motion_rate_rad_s",
-                 "vehicle_pos_b_m", "vehicle_yaw_b_rad", "dvl_t_s", "dvl_point_b_m", "mesh_faces"):
+                 "vehicle_pos_b_m", "vehicle_yaw_b_rad", "dvl_t_s", "dvl_point_b_m", "mesh_faces",
+                 "gps_fix_error_ned_m"):
         np.testing.assert_array_equal(getattr(t2, name), getattr(truth, name))
     assert t2.attrs["hours_after"] == PLAN["hours_after"] and t2.attrs["track"] == "partial"
 
