@@ -3,6 +3,7 @@ pose at T + Δ from its motion model, the DVL on the same ice, the tracks, bad k
 
 from __future__ import annotations
 
+import functools
 import math
 import subprocess
 import sys
@@ -11,6 +12,8 @@ import numpy as np
 import pytest
 import shapely
 import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from estimator.frames import rot_z
 from estimator.io.epoch import iso_at, parse_epoch_utc
@@ -19,6 +22,7 @@ from icesim.return_mission import simulate_return
 from icesim.return_plan import ReturnPlan, plan_return
 from icesim.return_truth import read_return_truth, write_return_truth
 from icesim.scenario import ScenarioError, load
+from icesim.sensors import cross_section_b_m
 from icesim.simulate import build_world, simulate
 from icesim.survey import read_survey, write_survey
 
@@ -112,6 +116,57 @@ def test_dvl_ranges_hit_the_mapped_ice(ret_clean):
     point = truth.vehicle_pos_b_m[k, :2] + rho[:, None] * look
     np.testing.assert_allclose(point, truth.dvl_point_b_m[:, :2], rtol=0, atol=1e-6)
     np.testing.assert_array_equal(survey.dvl.range_v_m, truth.dvl_range_v_m)
+
+
+@functools.cache
+def _world(side):
+    return build_world(SCENARIO.with_overrides({"vehicle.side": side}), SEED)
+
+
+@settings(max_examples=10, deadline=None)
+@given(bearing=st.floats(-180.0, 540.0), hours=st.floats(0.1, 48.0), depth=st.floats(10.0, 70.0),
+       track=st.sampled_from(["partial", "depth", "transit"]), side=st.sampled_from(["starboard", "port"]))
+def test_any_plan_senses_the_mapped_ice_from_the_standoff(bearing, hours, depth, track, side):
+    sc = SCENARIO.with_overrides({"vehicle.side": side})
+    plan = {"start_bearing_deg": bearing, "hours_after": hours, "track": track, "length_m": 100.0}
+    if track == "depth":
+        plan["depth_m"] = depth
+    try:
+        survey, truth = simulate_return(sc, SEED, plan, noise_free=True)
+    except ScenarioError as exc:  # only a transit may be refused, by the DVL's reach
+        assert track == "transit" and "return.length_m" in str(exc)
+        return
+    # each ensonified point lies on the keel's cut at the vehicle's depth (exact: the DVL casts
+    # against that cut; the mesh's own distance is checked in test_dvl_ranges_hit_the_mapped_ice)
+    z = truth.vehicle_pos_b_m[0, 2]
+    cut = shapely.MultiLineString(list(cross_section_b_m(truth.mesh(), z)))
+    assert np.all(truth.dvl_point_b_m[:, 2] == z)
+    assert shapely.distance(cut, shapely.points(truth.dvl_point_b_m[:, :2])).max() < 1e-6
+    rho = np.abs(survey.dvl.range_v_m[:, 1])
+    assert rho.max() <= sc.dvl.max_range_m
+    # ice on the look side: the range vector's sign is the side's
+    assert np.all(np.sign(survey.dvl.range_v_m[:, 1]) == (1 if side == "starboard" else -1))
+    if track != "transit":  # the loop keeps the stand-off from the keel at the vehicle's depth
+        ice = envelope(truth.outline(), truth.mesh(), z, z)
+        clearance = shapely.distance(ice, shapely.points(truth.vehicle_pos_b_m[:, :2]))
+        # the loop is a smoothed offset (splprep, σ 0.25 m) with concave bends rounded: never nearer
+        # than the stand-off less the smoothing's few σ
+        assert clearance.min() >= sc.vehicle.standoff_m - 1.0
+    lo, hi = sc.motion.heading_rate_range_rad_s
+    world_turn = truth.motion_heading_rad[0] - _world(side).motion.heading_rad(
+        np.array(truth.attrs["mapping_duration_s"]))
+    assert lo * 3600.0 * hours <= world_turn <= hi * 3600.0 * hours
+
+
+def test_multibeam_returns_lie_on_the_mapped_ice():
+    sc = load("small")
+    survey, truth = simulate_return(sc, SEED, {**PLAN, "multibeam": True}, noise_free=True)
+    mb = survey.multibeam
+    assert mb is not None and mb.range_m.shape == truth.multibeam_point_b_m.shape[:2]
+    assert mb.range_m.shape[1] == sc.multibeam.n_beams
+    points = truth.multibeam_point_b_m[np.isfinite(mb.range_m)]
+    assert points.shape[0] > 0.5 * mb.range_m.size
+    assert np.abs(trimesh.proximity.signed_distance(truth.mesh(), points)).max() < 1e-6
 
 
 def _bearing_gap(q, deg):
