@@ -148,11 +148,8 @@ class ArcMission(Mission):
     start_m: float = 0.0
 
     def _u(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        s = np.mod(self.start_m + self.side_sign * self.speed_m_s * np.asarray(t_s, dtype=float),
-                   self.loop_length_m)
-        u = s / self.loop_length_m + self.u_of_s(s)
-        du_ds = 1.0 / self.loop_length_m + self.u_of_s(s, 1)
-        return np.mod(u, 1.0), du_ds
+        # the Mission's s = side · v · t, from start_m: its clock shifted by side · start_m / v
+        return super()._u(np.asarray(t_s, dtype=float) + self.side_sign * self.start_m / self.speed_m_s)
 
 
 @dataclass(frozen=True)
