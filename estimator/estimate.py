@@ -175,7 +175,7 @@ class Estimate:
             data["heading_control_cov_rad2"] = var(("heading_control", "heading_control_"),
                                                    self.heading_control_cov_rad2, "rad2",
                                                    "heading control point covariance")
-        flag_dims = {"A2": "sounding", "A3": "interval", "A4": "pair", "dv": "dvl_ping"}
+        flag_dims = {"A2": "sounding", "A3": "interval", "A4": "pair", "dv": "dvl_ping", "gp": "gps_fix"}
         for name, value in self.flags.items():
             data[f"flag_{name}"] = var((flag_dims[name[:2]],), np.asarray(value).astype(
                 np.int8 if name.endswith("_rejected") else np.float64), "1", f"robust-loss {name}")

@@ -3,8 +3,10 @@ and ``pings``), and what the Estimate reports of it. With the defaults the surve
 untouched, so the fit is bit for bit what it was; the checks of :mod:`estimator.fault_checks` still
 run, and only warn.
 
-0. INS position jumps (:func:`estimator.fault_checks.nav_jumps`): flagged, or taken out
-   (``nav_jumps = "remove"``); ``diagnostics["nav_jumps"]``.
+0. GPS fixes (:func:`estimator.gps_check.check_fixes`, every preset): a gross fix flagged
+   (``flags["gps_fix_rejected"]``, ``diagnostics["gps_fixes"]``); INS position jumps
+   (:func:`estimator.fault_checks.nav_jumps`): flagged, or taken out (``nav_jumps = "remove"``);
+   ``diagnostics["nav_jumps"]``.
 1. DVL-to-INS clock offset (:mod:`estimator.clock`): applied as given (σ 0; the module says why it
    is not estimated).
 2. Ping screen (:mod:`estimator.ping_robust`): DVL velocity outliers of any size, found on the
@@ -25,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estimator import clock, fault_checks, ping_robust
+from estimator import clock, fault_checks, gps_check, ping_robust
 from estimator.io import Survey
 
 
@@ -56,6 +58,9 @@ def prepare_survey(survey: Survey, config) -> RobustInputs:
     out = RobustInputs(survey)
     if not isinstance(survey, Survey):     # the fit raises the clear error
         return out
+    gps_rejected, out.diagnostics["gps_fixes"], gps_warnings = gps_check.check_fixes(survey.nav)
+    out.flags["gps_fix_rejected"] = gps_rejected
+    out.warnings.extend(gps_warnings)
     jumps = fault_checks.nav_jumps(survey.nav)
     if jumps:
         remove = rc.nav_jumps == "remove"

@@ -56,7 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator import uncertainty
+from estimator import gps_check, uncertainty
 from estimator.config import FitConfig
 from estimator.errors import EstimatorError
 from estimator.io import Survey
@@ -219,7 +219,7 @@ def stated_noise_model(survey: Survey, obs: Observations, sol, weights: RowWeigh
         # a second-order process's stated time is its integral time scale, twice its pole's
         ins_gm_tau_s=(nav.velocity_error_tau_s or 600.0) / order, ins_gm_order=order,
         ins_scale_sigma=nav.velocity_scale_sigma or 0.0, vehicle_vel_ned_m_s=vehicle_vel,
-        gps_t_s=tuple(float(t) for t in nav.gps_t_s))
+        gps_t_s=tuple(float(t) for t in gps_check.anchor_times(nav.gps_t_s)))   # a burst: one anchor
 
 
 def residual_correlation_s(sol, obs: Observations) -> dict[str, float]:

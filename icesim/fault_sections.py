@@ -57,7 +57,11 @@ class Faults:
       t = 0, recovery at the end), which the INS's back-smoothing uses as they are; the survey
       states it as the receiver's σ (``nav.gps_sigma_m``, a datasheet figure, not the draw).
     - ``gps_gross_fix_m``: one gross fix, this far off (m, horizontal, random direction) on top,
-      at ``gps_gross_fix`` = "end" (recovery, the default) or "start" (deployment).
+      at ``gps_gross_fix`` = "end" (recovery, the default) or "start" (deployment); with a burst of
+      fixes per surfacing (``nav.gps_fixes_per_surfacing`` > 1) on one fix of that burst, drawn
+      uniformly.
+    - ``gps_fix_jitter_m``: σ (m) per horizontal axis of an independent error of each fix, on top of
+      its surfacing's common error (σ ``gps_fix_sigma_m``); stated as ``nav.gps_jitter_sigma_m``.
     - ``ins_jump_m``: an INS position reset: at ``ins_jump_at_fraction`` of the mission the INS's
       position jumps by this much (m, horizontal, random direction) and stays shifted; its velocity
       does not jump. The back-smoothing spreads the end misfit (which contains the jump) linearly.
@@ -99,6 +103,7 @@ class Faults:
     gps_fix_sigma_m: float = 0.0
     gps_gross_fix_m: float = 0.0
     gps_gross_fix: str = "end"
+    gps_fix_jitter_m: float = 0.0
     dvl_clock_offset_s: float = 0.0
     dvl_clock_drift_ppm: float = 0.0
     abort_fraction: float = 0.0
@@ -115,7 +120,8 @@ class Faults:
             fail("faults.dvl_sentinel_fraction", self.dvl_sentinel_fraction,
                   "must be < 1 (a DVL record needs at least two valid pings)")
         check_positive("faults", self, "dvl_outlier_sigma", "time_jitter_s", "multibeam_spike_m",
-                        "false_pair_max_offset_m", "gps_fix_sigma_m", "gps_gross_fix_m", "ins_jump_m",
+                        "false_pair_max_offset_m", "gps_fix_sigma_m", "gps_gross_fix_m", "gps_fix_jitter_m",
+                        "ins_jump_m",
                         allow_zero=True)
         check_positive("faults", self, "dvl_dropout_duration_s", "loop_closure_spacing_s",
                        "false_pair_min_offset_m")
@@ -169,4 +175,4 @@ class Faults:
     @property
     def any_gps(self) -> bool:
         """Whether a GPS fix error is switched on."""
-        return bool(self.gps_fix_sigma_m > 0 or self.gps_gross_fix_m > 0)
+        return bool(self.gps_fix_sigma_m > 0 or self.gps_gross_fix_m > 0 or self.gps_fix_jitter_m > 0)

@@ -38,8 +38,10 @@ heading error (δψ = 0, so neither the aided velocity nor the yaw is rotated) a
 pitch recorded; the same draws are taken. (Rotating the velocity but not the recorded yaw would be
 inconsistent: the estimator would see the DVL and the INS disagree by δψ v.)
 
-Both models: GPS fixes at t = 0 and t = T are exact; back-smoothing e_s(t) = e(t) − (t/T) e(T), zero
-at both fixes; the recorded velocity error is v_err − e(T)/T, the derivative of e_s.
+Both models: GPS fixes at t = 0 and t = T are exact (a burst of ``nav.gps_fixes_per_surfacing``
+fixes at each: :func:`burst_fix_index`; their errors: :mod:`icesim.nav_faults`); back-smoothing
+e_s(t) = e(t) − (t/T) e(T), zero at both fixes; the recorded velocity error is v_err − e(T)/T, the
+derivative of e_s.
 
 What the survey states (:class:`StatedNav`): only nominal numbers that a datasheet (or the scenario)
 gives, identical for every seed, never the realised draw. Legacy: ``drift_fraction``, the Schuler
@@ -67,6 +69,7 @@ from scipy.signal import cont2discrete, lfilter
 from estimator.frames import wrap_rad
 from estimator.io import NavRecord
 from icesim.ins_grades import G_M_S2, InsGrade, grade
+from icesim.section_checks import ScenarioError
 from icesim.sections import Nav
 
 
@@ -329,12 +332,22 @@ def nav_error(nav: Nav, t_s: np.ndarray, vel_ned_m_s: np.ndarray, rpy_rad: np.nd
 
 def make_nav_record(t_s: np.ndarray, true_pos_ned_m: np.ndarray, true_vel_ned_m_s: np.ndarray,
                     rpy_rad: np.ndarray, error: NavError, drift_fraction: float | None,
-                    stated: StatedNav | None = None, surface_fix_t_s: np.ndarray | None = None) -> NavRecord:
+                    stated: StatedNav | None = None, surface_fix_t_s: np.ndarray | None = None,
+                    burst: tuple[int, float] = (1, 1.0)) -> NavRecord:
     """The recorded navigation: back-smoothed position and velocity, raw position, exact fixes,
     the recorded attitude ``rpy_rad`` as given (see :func:`recorded_attitude`). The record states
     ``stated`` (nominal figures); without it only ``drift_fraction``. ``surface_fix_t_s``: more
-    exact GPS fixes between the start and the end (surfacings, on the nav clock; none: as always)."""
+    exact GPS fixes between the start and the end (surfacings, on the nav clock; none: as always).
+    ``burst`` = (k, interval s): k exact fixes at the deployment and at the recovery
+    (:func:`burst_fix_index`); the back-smoothing's anchors stay the first and the last sample
+    (the burst's fix errors enter through :mod:`icesim.nav_faults`). k = 1: one fix each, as always."""
     stated = StatedNav(drift_fraction=drift_fraction) if stated is None else stated
+    if burst[0] > 1:
+        plain = make_nav_record(t_s, true_pos_ned_m, true_vel_ned_m_s, rpy_rad, error, drift_fraction,
+                                stated, surface_fix_t_s)
+        first, last = burst_fix_index(t_s, *burst, plain.gps_t_s[1:-1])
+        rows = np.concatenate([first, np.searchsorted(t_s, plain.gps_t_s[1:-1]), last])
+        return dataclasses.replace(plain, gps_t_s=t_s[rows].copy(), gps_pos_ned_m=true_pos_ned_m[rows].copy())
     if surface_fix_t_s is not None and len(surface_fix_t_s):
         return _piecewise_record(t_s, true_pos_ned_m, true_vel_ned_m_s, rpy_rad, error, stated,
                                  np.asarray(surface_fix_t_s, dtype=float))
@@ -351,6 +364,25 @@ def make_nav_record(t_s: np.ndarray, true_pos_ned_m: np.ndarray, true_vel_ned_m_
         gps_pos_ned_m=np.stack([true_pos_ned_m[0], true_pos_ned_m[-1]]),
         **dataclasses.asdict(stated),  # the stated figures, one NavRecord field each
     )
+
+
+def burst_fix_index(t_s: np.ndarray, k: int, interval_s: float, mid_fix_t_s: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The nav samples (indices into the uniform clock ``t_s``) of a burst of ``k`` fixes
+    ``interval_s`` apart (each rounded to the nav clock) at the deployment (from the first sample on)
+    and at the recovery (up to the last). Raises ScenarioError naming ``nav.gps_fixes_per_surfacing``
+    if the bursts overlap each other or a mid-mission fix (``mid_fix_t_s``)."""
+    dt = float(t_s[1] - t_s[0])
+    offset = np.round(np.arange(k) * interval_s / dt).astype(np.int64)
+    first, last = offset, t_s.size - 1 - offset[::-1]
+    inner = np.searchsorted(t_s, np.zeros(0) if mid_fix_t_s is None else mid_fix_t_s - 1e-9)
+    bounds = np.concatenate([[first[-1]], inner, [last[0]]])
+    if np.any(np.diff(bounds) <= 0):
+        raise ScenarioError(
+            f"scenario key 'nav.gps_fixes_per_surfacing' = {k!r}: bursts of {k} fixes {interval_s:g} s "
+            f"apart (nav.gps_fix_interval_s) do not fit between the surfacings of a "
+            f"{t_s[-1] - t_s[0]:.6g} s mission")
+    return first, last
 
 
 def _piecewise_record(t_s, true_pos_ned_m, true_vel_ned_m_s, rpy_rad, error: NavError, stated: StatedNav,

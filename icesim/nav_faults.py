@@ -11,13 +11,21 @@ to the finished record exactly as the back-smoothing would have spread them:
   (g₁ − g₀)/(T − t₀), the fixes += g. Each horizontal component of g is N(0, ``gps_fix_sigma_m``²);
   the gross fix adds ``gps_gross_fix_m`` in a uniformly drawn horizontal direction to the fix
   ``gps_gross_fix``. The down component is 0 (the depth comes from the depth sensor).
+- A burst of k = ``nav.gps_fixes_per_surfacing`` fixes per surfacing (:func:`icesim.nav.burst_fix_index`):
+  fix i of surfacing s has the error e_si = g_s + j_si (+ the gross error on ONE fix, i drawn
+  uniformly, of the burst ``gps_gross_fix``), j_si N(0, ``gps_fix_jitter_m``²) per horizontal axis,
+  independent. The vehicle's own back-smoothing is a naive one: it anchors at the mean of each
+  burst's fixes (each referred to the INS), so g above is the burst mean ē_s = mean_i e_si (a gross
+  fix biases it by gross / k) and only the fixes differ by j and the gross error. A mid-mission
+  surfacing's single fix stays exact (as before).
 - INS jump J at t_j (a position reset, e.g. from a bad external aid): raw += J for t ≥ t_j; the end
   misfit gains J, so smoothed += J·[t ≥ t_j] − (t − t₀)/(T − t₀) J and velocity −= J/(T − t₀) (the
   INS's own velocity does not jump). |J| = ``ins_jump_m``, horizontal, direction uniform;
   t_j = the first nav sample at or after ``ins_jump_at_fraction`` × the mission.
 
-Random draws: the faults stream's children "gps_fix" (4 normals for g₀, g₁ then one uniform angle)
-and "ins_jump" (one uniform angle), each drawn only when its fault is on.
+Random draws: the faults stream's children "gps_fix" (4 normals for g₀, g₁ then one uniform angle;
+then, with a burst and a gross fix, the gross fix's index in its burst, then, with a jitter,
+2 × k × 2 normals for j) and "ins_jump" (one uniform angle), each drawn only when its fault is on.
 
 Abort (``abort_fraction``): :func:`aborted_mission` ends the mission early; every record is then
 simulated on the shorter mission, the recovery fix included.
@@ -43,12 +51,20 @@ MIN_ABORT_SAMPLES = 10
 @dataclass(frozen=True, eq=False)
 class NavFaults:
     """What was injected into the navigation (truth, for evaluation only): ``gps_error_ned_m``
-    (2, 3) m, the errors of the deployment and recovery fixes; ``jump_t_s`` (k,) s and
-    ``jump_ned_m`` (k, 3) m, the INS jumps (k = 0 or 1)."""
+    (2, 3) m, the errors of the deployment and recovery anchors (one fix each: its error; a burst:
+    the burst's mean); ``jump_t_s`` (k,) s and ``jump_ned_m`` (k, 3) m, the INS jumps (k = 0 or 1);
+    ``fix_error_ned_m`` (2, b, 3) m, the error of each fix of the two bursts of b fixes, and
+    ``gross_fix_index`` (surfacing 0 or 1, fix in its burst), or None without a gross fix."""
 
     gps_error_ned_m: np.ndarray
     jump_t_s: np.ndarray
     jump_ned_m: np.ndarray
+    fix_error_ned_m: np.ndarray | None = None
+    gross_fix_index: tuple[int, int] | None = None
+
+    def __post_init__(self) -> None:
+        if self.fix_error_ned_m is None:
+            object.__setattr__(self, "fix_error_ned_m", self.gps_error_ned_m[:, None, :].copy())
 
 
 def aborted_mission(mission: MissionPath, faults: Faults, clock_hz: float) -> MissionPath:
@@ -65,29 +81,42 @@ def aborted_mission(mission: MissionPath, faults: Faults, clock_hz: float) -> Mi
     return dataclasses.replace(mission, duration_s=n / clock_hz)
 
 
-def draw_nav_faults(faults: Faults, t_s: np.ndarray, rngs: dict[str, np.random.Generator]) -> NavFaults:
-    """Draw the GPS fix errors and the INS jump for the nav clock ``t_s`` (see the module docstring);
-    zeros and no jump when they are off (nothing is drawn then)."""
-    gps = np.zeros((2, 3))
+def draw_nav_faults(faults: Faults, t_s: np.ndarray, rngs: dict[str, np.random.Generator],
+                    fixes_per_surfacing: int = 1) -> NavFaults:
+    """Draw the GPS fix errors (bursts of ``fixes_per_surfacing`` fixes) and the INS jump for the nav
+    clock ``t_s`` (see the module docstring); zeros and no jump when they are off (nothing is drawn
+    then)."""
+    b = int(fixes_per_surfacing)
+    fix = np.zeros((2, b, 3))
+    gross_at = None
     if faults.any_gps:
         g = rngs["gps_fix"]
-        gps[:, :2] = faults.gps_fix_sigma_m * g.standard_normal((2, 2))
+        common = np.zeros((2, 3))
+        common[:, :2] = faults.gps_fix_sigma_m * g.standard_normal((2, 2))
         angle = g.uniform(0.0, 2.0 * math.pi)
         row = 0 if faults.gps_gross_fix == "start" else 1
-        gps[row, :2] += faults.gps_gross_fix_m * np.array([math.cos(angle), math.sin(angle)])
+        which = int(g.integers(b)) if b > 1 and faults.gps_gross_fix_m > 0 else 0
+        fix = np.repeat(common[:, None, :], b, axis=1)
+        if faults.gps_fix_jitter_m > 0:
+            fix[:, :, :2] += faults.gps_fix_jitter_m * g.standard_normal((2, b, 2))
+        fix[row, which, :2] += faults.gps_gross_fix_m * np.array([math.cos(angle), math.sin(angle)])
+        gross_at = (row, which) if faults.gps_gross_fix_m > 0 else None
+    # the anchors: one fix's error, or the burst's mean (the naive on-board smoother)
+    gps = fix[:, 0, :].copy() if b == 1 else fix.mean(axis=1)
     if faults.ins_jump_m <= 0:
-        return NavFaults(gps, np.zeros(0), np.zeros((0, 3)))
+        return NavFaults(gps, np.zeros(0), np.zeros((0, 3)), fix, gross_at)
     angle = rngs["ins_jump"].uniform(0.0, 2.0 * math.pi)
     t_target = t_s[0] + faults.ins_jump_at_fraction * (t_s[-1] - t_s[0])
     k = int(np.searchsorted(t_s, t_target - 1e-9))
     jump = np.array([[faults.ins_jump_m * math.cos(angle), faults.ins_jump_m * math.sin(angle), 0.0]])
-    return NavFaults(gps, np.array([float(t_s[k])]), jump)
+    return NavFaults(gps, np.array([float(t_s[k])]), jump, fix, gross_at)
 
 
 def apply_nav_faults(nav: NavRecord, injected: NavFaults, faults: Faults) -> NavRecord:
     """The record ``nav`` (exact fixes at its first and last sample) with the injected faults
-    spread by the back-smoothing (module docstring), and the stated fix σ
-    (``nav.gps_sigma_m`` = ``faults.gps_fix_sigma_m``, when it is > 0). Unchanged (the same
+    spread by the back-smoothing (module docstring), and the stated fix σ's
+    (``nav.gps_sigma_m`` = ``faults.gps_fix_sigma_m`` and ``nav.gps_jitter_sigma_m`` =
+    ``faults.gps_fix_jitter_m``, each when it is > 0). Unchanged (the same
     object) when no navigation fault is on."""
     if not faults.any_gps and injected.jump_t_s.size == 0:
         return nav
@@ -110,8 +139,13 @@ def apply_nav_faults(nav: NavRecord, injected: NavFaults, faults: Faults) -> Nav
         raw += g0
     gps_t = np.array([t[0], t[-1]])
     gps = np.array(nav.gps_pos_ned_m, dtype=float)
-    if gps.shape == (2, 3) and np.array_equal(nav.gps_t_s, gps_t):
+    b = injected.fix_error_ned_m.shape[1]
+    if b == 1 and gps.shape == (2, 3) and np.array_equal(nav.gps_t_s, gps_t):
         gps = gps + injected.gps_error_ned_m
+    elif b > 1 and gps.shape[0] >= 2 * b:       # the bursts: the first and the last b rows
+        gps[:b] += injected.fix_error_ned_m[0]
+        gps[-b:] += injected.fix_error_ned_m[1]
     stated = faults.gps_fix_sigma_m if faults.gps_fix_sigma_m > 0 else nav.gps_sigma_m
+    jitter = faults.gps_fix_jitter_m if faults.gps_fix_jitter_m > 0 else nav.gps_jitter_sigma_m
     return dataclasses.replace(nav, pos_ned_m=pos, vel_ned_m_s=vel, pos_raw_ned_m=raw, gps_pos_ned_m=gps,
-                               gps_sigma_m=stated)
+                               gps_sigma_m=stated, gps_jitter_sigma_m=jitter)

@@ -300,6 +300,11 @@ class Nav:
     (default 1800 s) and order ``current_model`` ("gm2", default: second order, smooth, like tidal
     and inertial currents; "gm1": first order, rough). The heading σ scales with sec latitude
     (``motion.latitude_deg``; 70° where the motion section has no latitude).
+
+    GPS at the surface (:mod:`icesim.nav_faults`): ``gps_fixes_per_surfacing`` (default 1, today's
+    surveys) fixes ``gps_fix_interval_s`` (default 1 s, at least one nav sample) apart at the
+    deployment (the first nav samples) and at the recovery (the last ones); a mid-mission surfacing
+    (:mod:`icesim.mission_loops`) keeps one fix.
     """
 
     drift_fraction: float | None = None  # raw INS end error / distance travelled (legacy)
@@ -316,6 +321,8 @@ class Nav:
     current_sigma_m_s: float = 0.04
     current_correlation_s: float = 1800.0
     current_model: str = "gm2"
+    gps_fixes_per_surfacing: int = 1
+    gps_fix_interval_s: float = 1.0
 
     def __post_init__(self) -> None:
         for name in LEGACY_NAV_KEYS:
@@ -328,6 +335,13 @@ class Nav:
         if self.drift_fraction is not None:
             check_fraction("nav", self, "drift_fraction")
         check_positive("nav", self, "rate_hz", "current_correlation_s")
+        k = self.gps_fixes_per_surfacing
+        if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+            fail("nav.gps_fixes_per_surfacing", k, "must be an integer >= 1")
+        check_positive("nav", self, "gps_fix_interval_s")
+        if k > 1 and self.gps_fix_interval_s * self.rate_hz < 1 - 1e-9:
+            fail("nav.gps_fix_interval_s", self.gps_fix_interval_s,
+                 f"must be at least one nav sample interval (1 / nav.rate_hz = {1 / self.rate_hz:.6g} s)")
         check_positive("nav", self, "current_sigma_m_s", allow_zero=True)
         check_bool("nav", self, "noise_enabled")
         check_bool("nav", self, "attitude_error")

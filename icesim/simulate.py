@@ -130,9 +130,10 @@ def simulate_timed(scenario: Scenario | str | Path, seed: int, *, noise_free: bo
                                          speed_m_s=sc.vehicle.speed_m_s,
                                          latitude_deg=sc.motion.latitude_deg)
     fixes_t = mission.surface_fix_times_s          # surfacings before the end (an abort may cut them)
+    burst = (sc.nav.gps_fixes_per_surfacing, sc.nav.gps_fix_interval_s)
     nav = make_nav_record(t_nav, pos, vel, rpy_rec, nav_err, stated.drift_fraction, stated,
-                          surface_fix_t_s=fixes_t[fixes_t < t_nav[-1]])
-    nav_faults = draw_nav_faults(sc.faults, t_nav, frngs)
+                          surface_fix_t_s=fixes_t[fixes_t < t_nav[-1]], burst=burst)
+    nav_faults = draw_nav_faults(sc.faults, t_nav, frngs, burst[0])
     nav = apply_nav_faults(nav, nav_faults, sc.faults)
     timings["nav"] = time.perf_counter() - t0
 

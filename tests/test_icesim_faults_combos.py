@@ -15,6 +15,9 @@ FAULTS = {
     "faults.gps_fix_sigma_m": st.sampled_from([0.0, 2.0, 10.0]),
     "faults.gps_gross_fix_m": st.sampled_from([0.0, 80.0]),
     "faults.gps_gross_fix": st.sampled_from(["start", "end"]),
+    "faults.gps_fix_jitter_m": st.sampled_from([0.0, 1.0]),
+    "nav.gps_fixes_per_surfacing": st.sampled_from([1, 10]),
+    "nav.gps_fix_interval_s": st.sampled_from([1.0, 2.5]),
     "faults.dvl_clock_offset_s": st.sampled_from([0.0, -1.0, 0.05, 1.0]),
     "faults.dvl_clock_drift_ppm": st.sampled_from([0.0, -50.0, 100.0]),
     "faults.abort_fraction": st.sampled_from([0.0, 0.3, 0.9]),
@@ -40,7 +43,7 @@ def test_any_fault_combination_simulates_or_is_refused_by_name(overrides, seed):
         sc = SC.with_overrides(overrides)
         survey, truth = simulate(sc, seed)
     except ScenarioError as err:
-        assert "scenario key 'faults." in str(err)
+        assert "scenario key 'faults." in str(err) or "scenario key 'nav.gps_" in str(err)
         return
     nav, dvl, mb = survey.nav, survey.dvl, survey.multibeam
     assert np.all(np.diff(nav.t_s) > 0)
@@ -58,3 +61,4 @@ def test_any_fault_combination_simulates_or_is_refused_by_name(overrides, seed):
         assert np.all(lc.t_early_s < lc.t_late_s)
         assert lc.t_early_s.min() >= dvl.t_s[0] - 1e-9 or sc.faults.clock_error
     assert (truth.ins_jump_t_s.size == 1) == (sc.faults.ins_jump_m > 0)
+    assert nav.gps_t_s.size == 2 * sc.nav.gps_fixes_per_surfacing and np.all(np.diff(nav.gps_t_s) > 0)

@@ -16,7 +16,7 @@ where CF has one (``time``; the attitude's signed names ``platform_roll_starboar
                  attrs: drift_fraction, schuler_velocity_m_s, velocity_error_m_s,
                         velocity_error_tau_s, ins_grade, heading_sigma_rad,
                         heading_drift_rad_s, velocity_error_order, velocity_scale_sigma,
-                        gps_sigma_m (stated INS and GPS errors, all optional)
+                        gps_sigma_m, gps_jitter_sigma_m (stated INS and GPS errors, all optional)
     /dvl         dims (ping, axis_v)    t_s, range_v_m, vel_v_m_s
                  dims (ping, beam)      [beam_range_m, beam_vel_m_s] (NaN = no return),
                  dims (beam, axis_v)    [beam_dir_v]  (optional beam records, all or none)
@@ -175,7 +175,7 @@ def variables(group: str, version: int) -> dict[str, Variable]:
 ATTRIBUTES = {
     "nav": ("drift_fraction", "schuler_velocity_m_s", "velocity_error_m_s", "velocity_error_tau_s",
             "ins_grade", "heading_sigma_rad", "heading_drift_rad_s", "velocity_error_order",
-            "velocity_scale_sigma", "gps_sigma_m"),
+            "velocity_scale_sigma", "gps_sigma_m", "gps_jitter_sigma_m"),
     "dvl": ("noise_model", "displacement_noise_fraction", "velocity_noise_m_s", "range_noise_m",
             "scale_factor_sigma", "noise_block_s"),
     "multibeam": ("range_noise_m",),

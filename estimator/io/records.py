@@ -153,8 +153,10 @@ class NavRecord:
     ins_grade: str | None = None
     heading_sigma_rad: float | None = None
     heading_drift_rad_s: float | None = None
-    # the stated σ (m) per horizontal axis of each GPS fix (the receiver's datasheet figure)
+    # the stated σ (m) per horizontal axis of each GPS fix (the receiver's datasheet figure), and
+    # of each fix's own error on top of the error its surfacing's fixes share (a burst's scatter)
     gps_sigma_m: float | None = None
+    gps_jitter_sigma_m: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("t_s", "pos_ned_m", "vel_ned_m_s", "rpy_rad", "gps_t_s", "gps_pos_ned_m"):
@@ -188,6 +190,7 @@ class NavRecord:
         check_scalar("nav.heading_sigma_rad", self.heading_sigma_rad)
         check_scalar("nav.heading_drift_rad_s", self.heading_drift_rad_s)
         check_scalar("nav.gps_sigma_m", self.gps_sigma_m)
+        check_scalar("nav.gps_jitter_sigma_m", self.gps_jitter_sigma_m)
         if self.ins_grade is not None and not isinstance(self.ins_grade, str):
             raise SurveyError(f"nav.ins_grade = {self.ins_grade!r} must be a string")
         for name in ("t_s", "pos_ned_m", "vel_ned_m_s", "rpy_rad", "pos_raw_ned_m", "gps_t_s",
