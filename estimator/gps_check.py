@@ -17,7 +17,7 @@ d_i = fix_i − r(t_i) (horizontal). The fixes of one surfacing share their comm
 d_i differ by each fix's own error (σ_w per axis: the stated ``nav.gps_jitter_sigma_m``, else the
 stated fix σ ``nav.gps_sigma_m`` (an upper bound: the fixes share part of it), else
 :data:`ASSUMED_FIX_SIGMA_M`, said so in the diagnostics) and by the INS's drift over the burst
-(the stated drift fraction × the speed × |t_i − t_c|). The centre c is the per-axis median of the
+(the stated drift fraction × the median speed × |t_i − t_c|). The centre c is the per-axis median of the
 d_i (2 fixes: their mean); a fix is rejected when |d_i − c|² / σ_i² exceeds the χ²(2) quantile
 −2 ln P at P = :data:`FIX_PROBABILITY` (a clean fix is rejected with about that probability),
 σ_i² = σ_w² (1 + π / (2m)) + (INS drift)² (the median of m fixes has variance ≈ π σ_w² / (2m); for
@@ -46,7 +46,9 @@ observable) and warnings starting "GPS fix rejected".
 
 from __future__ import annotations
 
+import copy
 import math
+import weakref
 
 import numpy as np
 
@@ -105,9 +107,22 @@ def _sigmas(nav) -> tuple[float, float | None, str]:
     return ASSUMED_FIX_SIGMA_M, nav.gps_jitter_sigma_m, f"assumed ({ASSUMED_FIX_SIGMA_M:g} m: none stated)"
 
 
+_DONE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()   # NavRecord → its checks (records are frozen)
+
+
 def check_fixes(nav) -> tuple[np.ndarray, dict, list[str]]:
     """The burst and mission checks of the module doc on a NavRecord: (rejected (n_fix,) bool,
-    diagnostics, warnings)."""
+    diagnostics, warnings). Each record is checked once (≈ 1 ms on `paper`); a refit of the same
+    survey gets copies."""
+    done = _DONE.get(nav)
+    if done is None:
+        done = _DONE[nav] = _check(nav)
+    rejected, diag, warnings = done
+    return rejected.copy(), copy.deepcopy(diag), list(warnings)
+
+
+def _check(nav) -> tuple[np.ndarray, dict, list[str]]:
+    """:func:`check_fixes`, uncached."""
     n = nav.gps_t_s.size
     rejected = np.zeros(n, dtype=bool)
     groups = surfacings(nav.gps_t_s)
@@ -122,8 +137,10 @@ def check_fixes(nav) -> tuple[np.ndarray, dict, list[str]]:
     sw = max(sj if sj is not None else sg, MIN_SIGMA_M)
     source = source if sj is None else "stated nav.gps_jitter_sigma_m"
     diag.update({"reference": track, "sigma_source": source, "n_surfacings": len(groups)})
-    speed = np.linalg.norm(nav.vel_ned_m_s[:, :2], axis=1)
-    ins_rate = (nav.drift_fraction or 0.0) * float(np.median(speed))     # m/s of INS drift, stated
+    speed = np.hypot(nav.vel_ned_m_s[:, 0], nav.vel_ned_m_s[:, 1])      # horizontal, m/s
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(nav.t_s))])  # trapezoid
+    typical = float(np.median(speed))        # the speed while it moves (a surfacing's station keeping aside)
+    ins_rate = (nav.drift_fraction or 0.0) * typical                    # m/s of INS drift, stated
     cut2 = chi2_2_quantile(FIX_PROBABILITY)
     warnings: list[str] = []
     centres, centre_var = [], []
@@ -159,12 +176,23 @@ def check_fixes(nav) -> tuple[np.ndarray, dict, list[str]]:
         "not observable: one fix per surfacing (a gross fix is a constant plus a linear trend that "
         "the fitted drift absorbs); log a burst of fixes per surfacing to check them")
     diag["mission"], diag["mission_check"] = _mission(nav, groups, np.array(centres), np.array(centre_var),
-                                                      rejected, warnings, track)
+                                                      rejected, warnings, track, (dist, typical))
     return rejected, diag, warnings
 
 
-def _mission(nav, groups, centres, centre_var, rejected, warnings, track) -> tuple[list[dict], str]:
-    """The mission check of the module doc (in place on ``rejected`` and ``warnings``)."""
+def annotate(inputs, nav) -> None:
+    """Run :func:`check_fixes` on ``nav`` and add its results to ``inputs`` (an
+    :class:`estimator.robust_inputs.RobustInputs`, in place): ``flags["gps_fix_rejected"]`` (when the
+    survey has fixes), ``diagnostics["gps_fixes"]`` and the warnings."""
+    rejected, inputs.diagnostics["gps_fixes"], warnings = check_fixes(nav)
+    if rejected.size:
+        inputs.flags["gps_fix_rejected"] = rejected
+    inputs.warnings.extend(warnings)
+
+
+def _mission(nav, groups, centres, centre_var, rejected, warnings, track, speeds) -> tuple[list[dict], str]:
+    """The mission check of the module doc (in place on ``rejected`` and ``warnings``); ``speeds`` =
+    (the distance travelled up to each nav sample (m), the median speed (m/s))."""
     if len(groups) < 2:
         return [], "not observable: one surfacing"
     if track != "pos_raw_ned_m":
@@ -172,13 +200,11 @@ def _mission(nav, groups, centres, centre_var, rejected, warnings, track) -> tup
     if not nav.drift_fraction:
         return [], "not observable: the survey states no INS drift fraction"
     t = nav.t_s
-    speed = np.linalg.norm(nav.vel_ned_m_s[:, :2], axis=1)
-    dist = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))])
+    dist, typical = speeds
     times = np.array([float(np.median(nav.gps_t_s[g])) for g in groups])
-    along = np.interp(times, t, dist)
+    along = np.interp(times, t, dist)          # the distance travelled up to each surfacing
     cut2 = chi2_2_quantile(MISSION_PROBABILITY)
     pairs = []
-    typical = float(np.median(speed))
     for a in range(len(groups) - 1):
         b = a + 1
         drift = nav.drift_fraction * max(float(along[b] - along[a]), typical * float(times[b] - times[a]))

@@ -58,9 +58,7 @@ def prepare_survey(survey: Survey, config) -> RobustInputs:
     out = RobustInputs(survey)
     if not isinstance(survey, Survey):     # the fit raises the clear error
         return out
-    gps_rejected, out.diagnostics["gps_fixes"], gps_warnings = gps_check.check_fixes(survey.nav)
-    out.flags["gps_fix_rejected"] = gps_rejected
-    out.warnings.extend(gps_warnings)
+    gps_check.annotate(out, survey.nav)
     jumps = fault_checks.nav_jumps(survey.nav)
     if jumps:
         remove = rc.nav_jumps == "remove"
