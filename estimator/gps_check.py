@@ -1,8 +1,8 @@
 """A gross GPS fix, flagged from the survey's own redundancy (truth-free; the fit only warns).
 
 The fixes of the survey (``nav.gps_t_s``, ``nav.gps_pos_ned_m``: frame I = NED, m; s since the
-mission start) anchor the INS's back-smoothing (Sect. III's GPS-fixed navigation, the back-smoothed
-x_v of Eq. 1–2). Two fixes, one at the deployment and one at the recovery, have no redundancy: a
+mission start) anchor the INS's back-smoothing (the GPS-fixed, back-smoothed x_v whose rows A1 of
+Eq. 1's cost fit). Two fixes, one at the deployment and one at the recovery, have no redundancy: a
 gross one is a constant plus a linear trend in the track, which the fitted drift absorbs, and it is
 not observable. A vehicle at the surface logs a burst of fixes; that is the redundancy used here.
 
@@ -17,8 +17,8 @@ d_i = fix_i − r(t_i) (horizontal). The fixes of one surfacing share their comm
 d_i differ by each fix's own error (σ_w per axis: the stated ``nav.gps_jitter_sigma_m``, else the
 stated fix σ ``nav.gps_sigma_m`` (an upper bound: the fixes share part of it), else
 :data:`ASSUMED_FIX_SIGMA_M`, said so in the diagnostics) and by the INS's drift over the burst
-(the stated drift fraction × the median speed × |t_i − t_c|). The centre c is the per-axis median of the
-d_i (2 fixes: their mean); a fix is rejected when |d_i − c|² / σ_i² exceeds the χ²(2) quantile
+(the stated drift fraction × the median speed × |t_i − t_c|). The centre c is the per-axis median
+of the d_i (2 fixes: their mean); a fix is rejected when |d_i − c|² / σ_i² exceeds the χ²(2) quantile
 −2 ln P at P = :data:`FIX_PROBABILITY` (a clean fix is rejected with about that probability),
 σ_i² = σ_w² (1 + π / (2m)) + (INS drift)² (the median of m fixes has variance ≈ π σ_w² / (2m); for
 m = 2, σ_w² / 2: the pair can only be rejected together).
