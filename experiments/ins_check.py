@@ -47,7 +47,7 @@ def check(scenario: str = "paper", seeds: Sequence[int] = range(8), elements: in
     """One row per seed: the RMS (m) of the realised INS position error and of its unfollowed part,
     and the RMS of the unfollowed part of ``draws`` draws of the survey's statement (``stated``) and
     of the pre-wave-4 statement (``old``). The nav record is thinned by ``step``; DVL noise off."""
-    from estimator import noise_draws
+    from estimator import gps_check, noise_draws
     from estimator.uncertainty import NoiseModel
     from icesim import simulate
     from icesim.scenario import load
@@ -65,7 +65,8 @@ def check(scenario: str = "paper", seeds: Sequence[int] = range(8), elements: in
                             ins_gm_velocity_m_s=nav.velocity_error_m_s or 0.0,
                             ins_gm_tau_s=(nav.velocity_error_tau_s or 600.0) / order, ins_gm_order=order,
                             ins_scale_sigma=nav.velocity_scale_sigma or 0.0,
-                            vehicle_vel_ned_m_s=nav.vel_ned_m_s[::step, :2], gps_t_s=tuple(nav.gps_t_s))
+                            vehicle_vel_ned_m_s=nav.vel_ned_m_s[::step, :2],
+                            gps_t_s=tuple(gps_check.anchor_times(nav.gps_t_s)))
         v = float(sc.vehicle.speed_m_s)
         total = float(np.sqrt(stated.ins_gm_velocity_m_s**2 + 0.5 * (stated.ins_scale_sigma * v) ** 2
                               + 0.5 * ((nav.heading_sigma_rad or 0.0) * v) ** 2))
