@@ -43,7 +43,8 @@ The presets:
   sensors' noise model (``uncertainty.samples``), which honours the DVL's correlated noise.
 - ``robust``: ``paper`` with every DVL ping screened on the ice's inertial velocity
   (``robust.pings``, :mod:`estimator.ping_robust`), INS position jumps taken out
-  (``robust.nav_jumps = "remove"``, :mod:`estimator.fault_checks`) and a Cauchy loss on A2 and A4.
+  (``robust.nav_jumps = "remove"``, :mod:`estimator.fault_checks`), a Cauchy loss on A2 and A4, and
+  the loop's constant rate found on the early polyline (``pairs.closure_distance = "segment"``).
 
 The other presets select a sounding every 2 s (the paper does not state its selection; n ≈ 1250
 for its 38-min loop).
@@ -145,11 +146,13 @@ class PairsConfig:
     refine_iterations: int = 1
     icp_track: str = "dvl"  # the "icp" source's seed motion: "dvl" (DVL track) or "ins" (INS poses only)
     track_matching: str = "nearest"  # "track": "nearest", "register" or "checked" (estimator.pairs.register)
+    closure_distance: str = "point"  # the rate search's distances: "point" or "segment" (pairs.closure)
 
     def __post_init__(self) -> None:
         _choice(self, "source", PAIR_SOURCE_NAMES)
         _choice(self, "icp_track", ("dvl", "ins"))
         _choice(self, "track_matching", ("nearest", "register", "checked"))
+        _choice(self, "closure_distance", ("point", "segment"))
         for name in ("rate_bound_rad_s", "max_distance_m", "cap_m"):
             _positive(self, name)
         for name, low in (("rate_grid", 3), ("max_count", 1), ("refine_iterations", 0)):
@@ -467,8 +470,9 @@ _PRESETS: dict[str, tuple[str, FitConfig]] = {
                                pairs=PairsConfig(source="icp", icp_track="ins"),
                                screening=ScreeningConfig(dvl=False))),
     "robust": ("paper, with every DVL ping screened on the ice's inertial velocity, INS position jumps "
-               "taken out and a Cauchy loss on A2 and A4",
-               FitConfig(name="robust", robust=RobustConfig(loss="cauchy", pings=True, nav_jumps="remove"))),
+               "taken out, a Cauchy loss on A2 and A4 and the loop's rate found on the early polyline",
+               FitConfig(name="robust", robust=RobustConfig(loss="cauchy", pings=True, nav_jumps="remove"),
+                         pairs=PairsConfig(closure_distance="segment"))),
     # the recommended method (estimator.auto); hook: switch the DVL calibration (calibration.*) on here
     "auto": ("the splines chosen from the data (least stated map RMS over a mission-scaled grid), "
              "weights 1/sigma^2 with 2 variance-component passes, covariance sampled (200 draws)",

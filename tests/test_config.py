@@ -62,7 +62,8 @@ def plain(value):
 def test_every_old_name_has_a_new_home_and_the_method_list_is_unchanged():
     assert set(OLD_PAPER) == set(ALIASES) | set(OWN_FIELDS)
     assert not set(ALIASES) & set(OWN_FIELDS)
-    new_fields = {"pairs.icp_track", "pairs.track_matching",   # added after the flat names: no alias
+    new_fields = {"pairs.icp_track", "pairs.track_matching", "pairs.closure_distance",   # no alias: added
+                  # after the flat names
                   "robust.pings", "robust.dvl_clock_offset_s", "robust.nav_jumps"}
     new_fields |= {n for n in FitConfig.names() if n.startswith("calibration.")}
     new_fields |= {n for n in FitConfig.names() if n.startswith("auto.")}

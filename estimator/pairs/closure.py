@@ -86,12 +86,46 @@ def closure_values(tracks: np.ndarray, early: np.ndarray, late: np.ndarray, cap:
     return values
 
 
+def polyline_distances(points: np.ndarray, early: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Distances (m) of ``query`` (q, 2) to the early polyline ``points[early]``: to the nearer of
+    the two segments about each query's nearest early point (as :func:`project_onto_track`)."""
+    _, nearest = KDTree(points[early]).query(query)
+    j0, j_last = early[nearest], early[-1]
+    _, d_a = project_onto_segments(points, np.clip(j0 - 1, 0, j_last - 1), query)
+    _, d_b = project_onto_segments(points, np.clip(j0, 0, j_last - 1), query)
+    return np.minimum(d_a, d_b)
+
+
+def polyline_closure_value(points: np.ndarray, early: np.ndarray, late: np.ndarray, cap: float) -> float:
+    """:func:`closure_value` with each overlap point's distance to the early *polyline* instead of
+    to its nearest early *point* (``pairs.closure_distance = "segment"``), m².
+
+    Why. The nearest-point distance of a late point that sits a fraction u of the early points'
+    spacing h along the wall from its partner is √(d² + (u h)²): the objective carries a ripple of
+    ≈ h²/12 m² whose period in the rate is the rate that slides the late pass one spacing along the
+    wall (h ≈ 1.8 m on the decimated tracks of a 2–4 km loop: a period of ≈ 2e-6 rad/s, ≈ 0.3 m² deep
+    against a minimum of ≈ 0.2 m²). Its local minima, a spacing apart, are chosen between by the
+    noise: on the own scenario of reports/faults/hard, seed 9, the ping screen's replacement of 497
+    outliers (median error 0.03 σ) moved the chosen rate from one to the next (3.63e-5 → 4.00e-5
+    rad/s), slid every pair 3.2 m along the wall and took the map from 0.39 to 0.88 m. The distance
+    to the polyline has no ripple (it is continuous in the slide); the objective is smooth there."""
+    k0, gap = overlap_start(points, late)
+    overlap = late[k0:]
+    if overlap.size < 3:
+        return cap**2
+    dist = polyline_distances(points, early, points[overlap])
+    return float((np.sum(np.minimum(dist, cap) ** 2) + min(gap, cap) ** 2) / (overlap.size + 1))
+
+
 def closure_objective(obs: Observations, config: FitConfig, rate: float,
                       points: np.ndarray | None = None) -> float:
-    """The closure objective at the soundings for a track (default: constant rate ``rate``)."""
+    """The closure objective at the soundings for a track (default: constant rate ``rate``), on
+    nearest-point distances or (``pairs.closure_distance = "segment"``) on the early polyline."""
     if points is None:
         points = constant_rate_track(obs, rate)
     early, late = early_late_passes(obs, config)
+    if config.pairs.closure_distance == "segment":
+        return polyline_closure_value(np.asarray(points, dtype=np.float64), early, late, config.pairs.cap_m)
     # the batched (compiled) form: closure_value's value, bit for bit, without a KD-tree
     return float(closure_values(np.asarray(points, dtype=np.float64).T[:, None, :], early, late,
                                 config.pairs.cap_m)[0])
@@ -120,7 +154,10 @@ def constant_rate_from_track(obs: Observations, config: FitConfig) -> float:
     """The constant heading rate (rad/s) that best closes the DVL-only track: the closure objective
     (:func:`closure_value`) on a grid of rates over ±pairs.rate_bound_rad_s, then a bounded 1-D
     search between the best grid rate's neighbours. The grid's tracks are built and measured
-    together (:func:`closure_values`), with the very values one KD-tree per rate would give."""
+    together (:func:`closure_values`), with the very values one KD-tree per rate would give. With
+    ``pairs.closure_distance = "segment"`` the best grid rate and its two neighbours each side are
+    measured again on the early polyline (:func:`polyline_closure_value`, free of the nearest-point
+    ripple), and the 1-D search runs on that."""
     tracks, early, late, grid = rate_grid_search(obs, config)
     n_grid = grid.size
     cap = config.pairs.cap_m
@@ -132,8 +169,20 @@ def constant_rate_from_track(obs: Observations, config: FitConfig) -> float:
 
     values = objectives(grid)
     best = int(np.argmin(values))
+    measure = objectives
+    if config.pairs.closure_distance == "segment":
+        # the grid (nearest points, rippled) finds the basin; the polyline distance (smooth) its
+        # minimum, among the grid's best rate and two neighbours each side, then between neighbours
+        def measure(rates: np.ndarray) -> np.ndarray:
+            return np.array([polyline_closure_value(track.T, early, late, cap)
+                             for track in np.moveaxis(tracks(rates), 1, 0)])
+
+        near = np.arange(max(best - 2, 0), min(best + 3, n_grid))
+        values = np.full(n_grid, np.inf)
+        values[near] = measure(grid[near])
+        best = int(np.argmin(values))
     lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, n_grid - 1)]
-    res = minimize_scalar(lambda r: float(objectives(np.array([r]))[0]), bounds=(lo, hi),
+    res = minimize_scalar(lambda r: float(measure(np.array([r]))[0]), bounds=(lo, hi),
                           method="bounded", options={"xatol": 1e-12 + 1e-6 * (hi - lo)})
     return float(res.x) if res.fun <= values[best] else float(grid[best])
 
