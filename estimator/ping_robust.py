@@ -34,6 +34,13 @@ screen is run once more on the replaced series (runs of adjacent outliers). The 
 harmless where a clean ping is flagged: it moves that ping's velocity by at most its own residual,
 so Eq. 10's displacement by at most ``k s_p × Δt`` (≈ 0.1 mm at 5 Hz).
 
+Measured (5 % outliers, seeds 1, 2, 9 together; the truth's fault flags): on `paper` 1721 of 1873
+caught at 3 σ, all at 5 and 10 σ, with 0–2 clean pings flagged; on the own scenario of
+reports/faults/hard 1480/1589/1590 of 1590, 0–1 false. What once moved a screened survey's map was
+not a missed outlier but the loop pairs: the replaced velocities (a median 0.03 σ from the clean
+ones on seed 9) tipped the DVL-track rate search between two minima of its nearest-point ripple
+(``pairs.closure_distance``, :func:`estimator.pairs.closure.polyline_closure_value`).
+
 Nothing is deleted: the survey is not altered; :func:`screen_pings` returns a copy of it with the
 replaced velocities, and the flags per recorded ping (``Estimate.flags["dvl_ping_rejected"]``).
 The copy is in the vehicle frame (the sensors' mounts applied, :func:`estimator.mounting.in_vehicle_frame`),
