@@ -4,12 +4,13 @@ never a NaN, never a crash, and never a silently wrong map. "Silently wrong" is 
 as far off as the same seed's clean survey maps (and more than 1 m worse), without one of the
 fit's warnings that say not to trust it (issue 21's bound for faults the fit must flag).
 
-Every key of the scenario's ``[faults]`` is drawn (a test below holds that). The multibeam is
-simulated (a sparse one: 32 beams at 0.25 Hz) only where a multibeam fault is drawn, and the fit
-then pairs by ICP, as ``robust``'s ``pairs.source = "auto"`` does; a survey with a place-recognition
-record (``faults.loop_closures``) is paired from it (``pairs.source = "survey"``), else from the DVL
-track. The clean reference of a draw is the same seed and the same fit on the same survey without
-its faults (the keys that only place or size a fault that is off are kept: they draw nothing).
+Every key of the scenario's ``[faults]`` is drawn (a test below holds that). Whether the multibeam
+is simulated is drawn too (a sparse one: 32 beams at 0.25 Hz; its faults are no-ops without it);
+with it the fit pairs by ICP, as ``robust``'s ``pairs.source = "auto"`` does; without it a survey
+with a place-recognition record (``faults.loop_closures``) is paired from it (``pairs.source =
+"survey"``), else from the DVL track. The clean reference of a draw is the same seed and the same
+fit on the same survey without its faults (the keys that only place or size a fault that is off are
+kept: they draw nothing).
 """
 
 import dataclasses
@@ -36,7 +37,7 @@ FAULTS = {
     "faults.gps_gross_fix": st.sampled_from(["end", "start"]),
     "faults.dvl_clock_offset_s": st.sampled_from([0.0, 0.5]),
     "faults.dvl_clock_drift_ppm": st.sampled_from([0.0, 100.0]),
-    "faults.abort_fraction": st.sampled_from([0.0, 0.85]),
+    "faults.abort_fraction": st.sampled_from([0.0, 0.0, 0.0, 0.85]),   # 1 in 4: it ends most fits
     "faults.ins_jump_m": st.sampled_from([0.0, 10.0]),
     "faults.ins_jump_at_fraction": st.sampled_from([0.5, 0.3]),
     "faults.dvl_outlier_fraction": st.sampled_from([0.0, 0.05]),
@@ -56,7 +57,7 @@ FAULTS = {
     "faults.loop_closure_spacing_s": st.sampled_from([10.0, 30.0]),
     "faults.false_pair_fraction": st.sampled_from([0.0, 0.1]),
     "faults.false_pair_min_offset_m": st.sampled_from([50.0, 3.0]),
-    "faults.false_pair_max_offset_m": st.sampled_from([0.0, 20.0]),
+    "faults.false_pair_max_offset_m": st.sampled_from([0.0, 60.0]),   # ≥ either min: always valid
 }
 
 #: keys that only place or size a fault: kept in the clean reference (they draw nothing when it is off)
@@ -64,8 +65,6 @@ SHAPING = {"faults.gps_gross_fix", "faults.ins_jump_at_fraction", "faults.dvl_ou
            "faults.dvl_dropout_duration_s", "faults.dvl_dropout_mode", "faults.multibeam_spike_m",
            "faults.loop_closures", "faults.loop_closure_spacing_s", "faults.false_pair_min_offset_m",
            "faults.false_pair_max_offset_m"}
-MULTIBEAM_FAULTS = ("faults.multibeam_spike_fraction", "faults.multibeam_water_column_fraction",
-                    "faults.multibeam_second_side_fraction")
 
 
 def test_every_fault_key_is_drawn():
@@ -73,10 +72,9 @@ def test_every_fault_key_is_drawn():
     assert SHAPING < set(FAULTS)
 
 
-def survey_keys(overrides: dict) -> tuple[dict, dict]:
-    """The scenario's overrides (the faults, and the sparse multibeam where a multibeam fault is
-    drawn) and the fit's pair source for them."""
-    multibeam = any(overrides[k] > 0 for k in MULTIBEAM_FAULTS)
+def survey_keys(overrides: dict, multibeam: bool) -> tuple[dict, dict]:
+    """The scenario's overrides (the faults, and the sparse multibeam if ``multibeam``) and the
+    fit's pair source for them."""
     keys = dict(overrides) | (SPARSE_MULTIBEAM if multibeam else {})
     source = "auto" if multibeam else ("survey" if overrides["faults.loop_closures"] else "track")
     return keys, {"pairs.source": source}
@@ -94,11 +92,11 @@ def clean_rms_m(seed: int, clean_keys: tuple, fit_keys: tuple) -> float:
     return float(evaluate(fit(survey, method_config(dict(fit_keys))), truth)["rms_warp_m"])
 
 
-@settings(max_examples=6, deadline=None, derandomize=True,
+@settings(max_examples=10, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.fixed_dictionaries(FAULTS), st.integers(0, 2))
-def test_any_fault_combination_maps_finite_or_flagged_or_refused(overrides, seed):
-    keys, fit_keys = survey_keys(overrides)
+@given(st.fixed_dictionaries(FAULTS), st.booleans(), st.integers(0, 2))
+def test_any_fault_combination_maps_finite_or_flagged_or_refused(overrides, multibeam, seed):
+    keys, fit_keys = survey_keys(overrides, multibeam)
     try:
         survey, truth = simulate(SC.with_overrides(keys), seed)
     except ScenarioError as err:
