@@ -8,6 +8,8 @@ objective's ripple (a local minimum per early-point spacing), which the screen's
 errors tipped from one minimum to the next: every pair slid 3.2 m along the wall.
 """
 
+from functools import cache
+
 import numpy as np
 import pytest
 from shapely.geometry import LineString, Point
@@ -76,14 +78,18 @@ OWN = {"iceberg.family": "irregular", "iceberg.perimeter_range_m": [2000.0, 4000
 OUTLIERS = {"faults.dvl_outlier_fraction": 0.05, "faults.dvl_outlier_sigma": 5.0}
 
 
+@cache
+def seed_9(outliers: bool):
+    return simulate(preset("paper").with_overrides(OWN | (OUTLIERS if outliers else {})), 9)
+
+
 @pytest.mark.parametrize("distance", ["segment", "point"])
 def test_screened_outliers_leave_the_robust_map_of_issue_21s_seed_9(distance):
     config = method_preset("robust").replace(**{"pairs.closure_distance": distance})
     rms = {}
-    for name, keys in (("clean", OWN), ("outliers", OWN | OUTLIERS)):
-        survey, truth = simulate(preset("paper").with_overrides(keys), 9)
-        est = fit(survey, config)
-        rms[name] = evaluate(est, truth)["rms_warp_m"]
+    for name, outliers in (("clean", False), ("outliers", True)):
+        survey, truth = seed_9(outliers)
+        rms[name] = evaluate(fit(survey, config), truth)["rms_warp_m"]
     ratio = rms["outliers"] / rms["clean"]
     if distance == "segment":
         assert ratio <= 1.15, rms          # issue 21's bound for 5 % outliers at 5 σ
