@@ -101,14 +101,15 @@ def polyline_closure_value(points: np.ndarray, early: np.ndarray, late: np.ndarr
     to its nearest early *point* (``pairs.closure_distance = "segment"``), m².
 
     Why. The nearest-point distance of a late point that sits a fraction u of the early points'
-    spacing h along the wall from its partner is √(d² + (u h)²): the objective carries a ripple of
-    ≈ h²/12 m² whose period in the rate is the rate that slides the late pass one spacing along the
-    wall (h ≈ 1.8 m on the decimated tracks of a 2–4 km loop: a period of ≈ 2e-6 rad/s, ≈ 0.3 m² deep
-    against a minimum of ≈ 0.2 m²). Its local minima, a spacing apart, are chosen between by the
-    noise: on the own scenario of reports/faults/hard, seed 9, the ping screen's replacement of 497
-    outliers (median error 0.03 σ) moved the chosen rate from one to the next (3.63e-5 → 4.00e-5
-    rad/s), slid every pair 3.2 m along the wall and took the map from 0.39 to 0.88 m. The distance
-    to the polyline has no ripple (it is continuous in the slide); the objective is smooth there."""
+    spacing h along the wall from its partner is √(d² + (u h)²), u ∈ [−½, ½]: the objective carries
+    a ripple of up to (h/2)² m² peak to peak whose period in the rate is the rate that slides the late
+    pass one spacing along the wall (h ≈ 1.8 m on the decimated tracks of a 2–4 km loop: a period of
+    ≈ 2e-6 rad/s, ≈ 0.3 m² deep against a minimum of ≈ 0.2 m²). Its local minima, a spacing apart,
+    are chosen between by the noise: on the own scenario of reports/faults/hard, seed 9, the ping
+    screen's replacement of 497 outliers (median error 0.03 σ) moved the chosen rate from one to the
+    next (3.63e-5 → 4.00e-5 rad/s), slid every pair 3.2 m along the wall and took the map from 0.39
+    to 0.88 m. The distance to the polyline has no ripple (it is continuous in the slide); the
+    objective is smooth there."""
     k0, gap = overlap_start(points, late)
     overlap = late[k0:]
     if overlap.size < 3:
