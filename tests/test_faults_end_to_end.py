@@ -35,6 +35,7 @@ FAULTS = {
     "faults.gps_fix_sigma_m": st.sampled_from([0.0, 5.0]),
     "faults.gps_gross_fix_m": st.sampled_from([0.0, 50.0]),
     "faults.gps_gross_fix": st.sampled_from(["end", "start"]),
+    "faults.gps_fix_jitter_m": st.sampled_from([0.0, 1.0]),
     "faults.dvl_clock_offset_s": st.sampled_from([0.0, 0.5]),
     "faults.dvl_clock_drift_ppm": st.sampled_from([0.0, 100.0]),
     "faults.abort_fraction": st.sampled_from([0.0, 0.0, 0.0, 0.85]),   # 1 in 4: it ends most fits
@@ -59,6 +60,10 @@ FAULTS = {
     "faults.false_pair_min_offset_m": st.sampled_from([50.0, 3.0]),
     "faults.false_pair_max_offset_m": st.sampled_from([0.0, 60.0]),   # ≥ either min: always valid
 }
+
+#: the navigation's own keys drawn beside the faults: a burst of fixes per surfacing makes a gross fix
+#: observable (estimator.gps_check)
+NAV = {"nav.gps_fixes_per_surfacing": st.sampled_from([1, 10])}
 
 #: keys that only place or size a fault: kept in the clean reference (they draw nothing when it is off)
 SHAPING = {"faults.gps_gross_fix", "faults.ins_jump_at_fraction", "faults.dvl_outlier_sigma",
@@ -94,13 +99,13 @@ def clean_rms_m(seed: int, clean_keys: tuple, fit_keys: tuple) -> float:
 
 @settings(max_examples=10, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(st.fixed_dictionaries(FAULTS), st.booleans(), st.integers(0, 2))
+@given(st.fixed_dictionaries(FAULTS | NAV), st.booleans(), st.integers(0, 2))
 def test_any_fault_combination_maps_finite_or_flagged_or_refused(overrides, multibeam, seed):
     keys, fit_keys = survey_keys(overrides, multibeam)
     try:
         survey, truth = simulate(SC.with_overrides(keys), seed)
     except ScenarioError as err:
-        assert "scenario key 'faults." in str(err)
+        assert "scenario key 'faults." in str(err) or "scenario key 'nav.gps_" in str(err)
         return
     try:
         est = fit(survey, method_config(fit_keys))
