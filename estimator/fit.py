@@ -58,9 +58,10 @@ Fitted = tuple[Estimate, SourceReport | None]    # an Estimate and its pair sour
 # on stops: a variance pass before the last, a pilot fit (read for their costs, σ's and residuals'
 # correlation time) and the search without loop closure (read for the DVL-only track it re-pairs
 # on). Stopped there, a cost is within ~1e-8 relative of its minimum (the σ̂ of the next pass move by
-# ~5e-9 relative) and the heading within ~1e-4 of its whitened error; measured on the paper and
-# typical surveys, the maps move by < 1e-4 m and rms_warp_m by < 1e-5 m, for ≈ 20 % fewer inner
-# solves of matched, full and auto (the map's own search keeps search.tolerance, 1e-12)
+# ~5e-9 relative) and the heading within ~1e-4 of its whitened error. Measured on the paper
+# surveys (seeds 0–2) and typical seed 0 against search.tolerance everywhere: rms_warp_m moves by
+# < 2e-5 m, the soundings by < 4e-5 m (auto on typical: 3.5e-4 m), paper and robust not at all,
+# for ≈ 20 % fewer inner solves of matched, full and auto (the map's own search keeps 1e-12)
 LOOSE_TOLERANCE = 1e-8
 
 
@@ -213,7 +214,9 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
     result = dataclasses.replace(result, inner_solves=solves)
     if not result.converged:
         warnings.append(f"outer loop ({config.search.method}) did not converge: {result.message}")
-    sol, _ = search.evaluate(result.c_free, refine=True)
+    # a summary's costs and residuals go without the inner solve's refinement step (it moves the
+    # cost by < 1e-14 relative: estimator.inner.solve), the map's with it
+    sol, _ = search.evaluate(result.c_free, refine=not summary)
     heading_c = search.full(result.c_free)
     if summary:     # what the next variance pass reads: no Estimate (estimator.variance_passes)
         return variance_passes.PassSummary.of(sol, obs, weights, heading_c), prep.pair_report

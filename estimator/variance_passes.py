@@ -18,7 +18,7 @@ import numpy as np
 
 from estimator.config import FitConfig
 from estimator.errors import EstimatorError
-from estimator.weights import residual_correlation_s
+from estimator.uncertainty import dvl_noise_correlation_s
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,10 +42,28 @@ class PassSummary:
         costs = {k: float(v) for k, v in sol.costs.items()}
         if not np.isfinite(sum(costs.values())):
             raise EstimatorError("the fit produced a non-finite cost")
-        correlation = residual_correlation_s(sol, obs)
+        # the DVL noise's correlation time as residual_correlation_s(sol, obs)["dvl"] gives it, from
+        # the A2 residuals alone (the summary keeps no more of the solution)
+        a2 = sol.residual[sol.rows["A2"]].reshape(-1, 2) if "A2" in sol.rows else None
+        t_s, ping_s = obs.t_s, obs.ping_interval_s
         return cls(n=obs.n, position_control_m=sol.control_points_m, costs=costs,
-                   diagnostics={"sigmas": weights.sigmas,
-                                "dvl_correlation_s": correlation.get("dvl", obs.ping_interval_s)})
+                   diagnostics=_Diagnostics(weights.sigmas, lambda: ping_s if a2 is None
+                                            else dvl_noise_correlation_s(a2, t_s)))
+
+
+class _Diagnostics(dict):
+    """A summary's diagnostics: "sigmas", and "dvl_correlation_s" (s) measured when first read (by
+    ``[...]``): only a pass before one with ``weights.correlated_noise``, and the pilot fit, read it."""
+
+    def __init__(self, sigmas: dict, correlation: Callable[[], float]) -> None:
+        super().__init__(sigmas=sigmas)
+        self._correlation = correlation
+
+    def __missing__(self, key: str):
+        if key != "dvl_correlation_s":
+            raise KeyError(key)
+        self[key] = value = self._correlation()
+        return value
 
 
 FitOnce = Callable[..., tuple]      # estimator.fit._fit: (survey, config, pairs, heading, pair_source,

@@ -11,7 +11,7 @@ from scipy.linalg import solve_triangular
 from benchmarks.problems import make_survey
 from estimator import banded, inner, method_preset, varpro
 from estimator.eq10 import displacements
-from estimator.fit import _fit, prepare
+from estimator.fit import LOOSE_TOLERANCE, _fit, prepare
 from estimator.frames import perp
 from estimator.variance_passes import PassSummary
 
@@ -175,15 +175,28 @@ def test_a_decaying_substitution_flushes_subnormals_and_keeps_the_rest():
 
 
 def test_a_variance_pass_summary_carries_what_the_estimate_would():
+    # a summary's searches stop at LOOSE_TOLERANCE, as this config's fit does (its tolerance is
+    # that), and its solution goes without the refinement step, which moves θ by < 2e-8 m and the
+    # costs by < 1e-14 relative (estimator.inner.solve): the tolerances below hold that with margin
     config = method_preset("matched").replace(**{"weights.variance_iterations": 0, "pairs.source": "track",
-                                                 "uncertainty.covariance": False})
+                                                 "uncertainty.covariance": False,
+                                                 "search.tolerance": LOOSE_TOLERANCE})
     est, _ = _fit(SYN.survey, config, None, None, None)
     summary, _ = _fit(SYN.survey, config, None, None, None, summary=True)
     assert isinstance(summary, PassSummary)
-    assert summary.n == est.n and summary.costs == est.costs
-    assert np.array_equal(summary.position_control_m, est.position_control_m)
-    for key in ("sigmas", "dvl_correlation_s"):
-        assert summary.diagnostics[key] == est.diagnostics[key]
+    assert summary.n == est.n and summary.costs.keys() == est.costs.keys()
+    # the total cost moves by second order in θ's change (< 1e-14), each objective's by first order
+    # (≈ 2e-11 relative here): what the next pass's σ̂ reads from them moves by half that
+    # (an objective with next to no cost, to ~1e-12 of the total)
+    total = sum(est.costs.values())
+    np.testing.assert_allclose(sum(summary.costs.values()), total, rtol=1e-12)
+    for name, cost in est.costs.items():
+        np.testing.assert_allclose(summary.costs[name], cost, rtol=1e-9, atol=1e-12 * total)
+    np.testing.assert_allclose(summary.position_control_m, est.position_control_m, rtol=0, atol=1e-7)
+    assert summary.diagnostics["sigmas"] == est.diagnostics["sigmas"]
+    # the correlation time is smooth in the residuals, which move by ~1e-8 of their size
+    np.testing.assert_allclose(summary.diagnostics["dvl_correlation_s"], est.diagnostics["dvl_correlation_s"],
+                               rtol=1e-6)
 
 
 def test_the_variance_passes_search_the_pairs_once():
