@@ -4,7 +4,10 @@ A pass before the last (and the pilot fit of ``weights.correlated_noise``) is re
 row σ's and its DVL noise correlation time only; :class:`PassSummary` carries exactly those, from
 the inner solution the heading search ends on, so such a pass builds no Estimate (the map, its
 heading, its diagnostics: the condition estimate's solves, the loop gaps) that the next pass would
-throw away. The last pass is an ordinary fit.
+throw away. Its heading searches stop at ``estimator.fit.LOOSE_TOLERANCE`` (1e-8 relative: a cost
+that close to its minimum moves the next pass's σ̂ by ~5e-9 relative), its inner solution goes
+without the refinement step (< 1e-14 of the cost), and the correlation time is measured only when a
+pass with ``weights.correlated_noise`` reads it. The last pass is an ordinary fit.
 """
 
 from __future__ import annotations
