@@ -54,6 +54,16 @@ def resolve_pair_source(config: FitConfig, survey: Survey, pairs=None) -> FitCon
 
 Fitted = tuple[Estimate, SourceReport | None]    # an Estimate and its pair source's report
 
+# The relative cost reduction below which a heading search (Eq. 18) whose end the map is not built
+# on stops: a variance pass before the last, a pilot fit (read for their costs, σ's and residuals'
+# correlation time) and the search without loop closure (read for the DVL-only track it re-pairs
+# on). Stopped there, a cost is within ~1e-8 relative of its minimum (the σ̂ of the next pass move by
+# ~5e-9 relative) and the heading within ~1e-4 of its whitened error. Measured on the paper
+# surveys (seeds 0–2) and typical seed 0 against search.tolerance everywhere: rms_warp_m moves by
+# < 2e-5 m, the soundings by < 4e-5 m (auto on typical: 3.5e-4 m), paper and robust not at all,
+# for ≈ 20 % fewer inner solves of matched, full and auto (the map's own search keeps 1e-12)
+LOOSE_TOLERANCE = 1e-8
+
 
 @dataclass(frozen=True, eq=False)
 class Prepared:
@@ -163,6 +173,12 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
     else:
         c0 = rate0 * (psi_basis.greville_s()[1:] - obs.t_s[0])
     solves, refinements, notes = 0, 0, []
+    # what a search's end is for sets how far it is converged (search.tolerance is the map's): a pass
+    # read only for its costs and residuals (summary) and the search without loop closure (read only
+    # for the track it re-pairs on) stop at LOOSE_TOLERANCE (see there)
+    loose = config if config.search.method != "varpro" else \
+        config.replace(**{"search.tolerance": max(config.search.tolerance, LOOSE_TOLERANCE)})
+    search_config = loose if summary else config
     refine = (loop is not None and loop.source in several_loops.REPAIRED and "A4" in config.objectives
               and config.pairs.refine_iterations > 0)
     if refine and {"A2", "A3"} & set(config.objectives):
@@ -170,20 +186,20 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
         # loop closure first; keep whichever heading's DVL-only track closes better (truth-free).
         free = dataclasses.replace(problem, objectives=tuple(o for o in config.objectives if o != "A4"))
         free_search = search.with_problem(free)
-        free_result = outer_search(free_search, config, c0)
+        free_result = outer_search(free_search, loose, c0)
         solves += free_result.inner_solves
         loop, problem, search, c_new = _repair(obs, config, loop, problem, search, free_result.c_free,
                                               weights)
         if c_new is not None:
             c0 = c_new
             notes.append("loop pairs from the track of the heading fitted without loop closure")
-    result = outer_search(search, config, c0)
+    result = outer_search(search, search_config, c0)
     solves += result.inner_solves
     for _ in range(config.pairs.refine_iterations if refine else 0):
         loop, problem, search, c_new = _repair(obs, config, loop, problem, search, result.c_free, weights)
         if c_new is None:
             break
-        result = outer_search(search, config, c_new)
+        result = outer_search(search, search_config, c_new)
         solves += result.inner_solves
         refinements += 1
     calib = None
@@ -198,7 +214,9 @@ def _fit(survey: Survey, config: str | FitConfig, pairs, heading, pair_source,
     result = dataclasses.replace(result, inner_solves=solves)
     if not result.converged:
         warnings.append(f"outer loop ({config.search.method}) did not converge: {result.message}")
-    sol, _ = search.evaluate(result.c_free, refine=True)
+    # a summary's costs and residuals go without the inner solve's refinement step (it moves the
+    # cost by < 1e-14 relative: estimator.inner.solve), the map's with it
+    sol, _ = search.evaluate(result.c_free, refine=not summary)
     heading_c = search.full(result.c_free)
     if summary:     # what the next variance pass reads: no Estimate (estimator.variance_passes)
         return variance_passes.PassSummary.of(sol, obs, weights, heading_c), prep.pair_report
