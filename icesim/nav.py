@@ -64,11 +64,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.signal import cont2discrete, lfilter
 
 from estimator.frames import wrap_rad
 from estimator.io import NavRecord
 from icesim.ins_grades import G_M_S2, InsGrade, grade
+from icesim.lti import cont2discrete, lfilter  # scipy.signal's, bit for bit, without importing it
 from icesim.section_checks import ScenarioError
 from icesim.sections import Nav
 
