@@ -8,11 +8,13 @@ removed: the map's own σ's). The soundings trace the wall at the mapping vehicl
 wall is their polyline, densified between neighbours closer than ``max_gap_m`` (a longer gap is a
 hole in the map, not ice).
 
-:class:`MapField` rasterises that wall on a square grid (``cell_m``) and precomputes, with
-``scipy.ndimage.distance_transform_edt``, each cell's distance to the nearest wall cell and the σ of
-that nearest sounding; a point's distance is read by bilinear interpolation
-(``scipy.ndimage.map_coordinates``), so one lookup for every particle costs a few array operations.
-It also holds which cells lie inside the iceberg (the polygon the soundings enclose), where a
+:class:`MapField` precomputes on a square grid (``cell_m``) each cell's distance to the nearest
+wall point and that point's σ: exactly (a ``scipy.spatial.KDTree`` of the densified wall) for the
+cells within ``band_m`` of the wall, found on a coarse grid's ``scipy.ndimage.distance_transform_edt``,
+and ``band_m`` beyond (a range that ends that far from the map is an outlier either way). A point's
+distance is read by bilinear interpolation (``scipy.ndimage.map_coordinates``, or the same rule in
+the compiled kernel), so one lookup for every particle costs a few array operations. It also holds
+which cells lie inside the iceberg (the polygon the soundings enclose, on the coarse grid), where a
 vehicle cannot be.
 """
 
@@ -34,7 +36,7 @@ class MapField:
 
     origin_m: np.ndarray          # (2,) b coordinates of cell (0, 0)'s centre, m
     cell_m: float                 # grid spacing, m
-    distance_m: np.ndarray        # (nx, ny) float32: distance to the nearest wall cell, m
+    distance_m: np.ndarray        # (nx, ny) float32: distance to the nearest wall point, m
     sigma_m: np.ndarray           # (nx, ny) float32: the nearest sounding's 1-σ per axis, m
     inside: np.ndarray            # (nx, ny) bool: inside the iceberg's outline
     wall_b_m: np.ndarray          # (m, 2) the densified wall points, b, m
@@ -70,7 +72,7 @@ class MapField:
         shape = np.ceil((wall.max(axis=0) + margin_m - lo) / cell_m).astype(int) + 1
         # the distance is exact (a KDTree of the wall points) within band_m of the wall and capped
         # at band_m beyond: the cells near the wall found on a coarse grid (its distance transform)
-        k = max(1, int(round(coarse_m / cell_m)))
+        k = max(1, round(coarse_m / cell_m))
         coarse_shape = -(-shape // k)
         cij = np.floor((wall - lo) / (cell_m * k) + 0.5 / k).astype(int)
         free = np.ones(coarse_shape, dtype=bool)

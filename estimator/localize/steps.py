@@ -15,8 +15,8 @@ first by :func:`estimator.mounting.in_vehicle_frame`), the valid DVL pings are c
   by −u_I, and the ice point moves relative to b's axes by ψ̇ J r_I);
 - ``range_ned_m[k]`` = r_I at the step's last ping (m), horizontal: the ensonified wall point lies
   at x_b + R(ψ)ᵀ r_I;
-- ``pos_ned_m[k]``, ``yaw_ned_rad[k]`` and ``t_s[k]``: the INS position (the survey's back-smoothed ``nav.pos_ned_m``)
-  and yaw at that ping (m, NED; rad) and its time (s).
+- ``pos_ned_m[k]``, ``yaw_ned_rad[k]`` and ``t_s[k]``: the INS position (the survey's
+  back-smoothed ``nav.pos_ned_m``) and yaw at that ping (m, NED; rad) and its time (s).
 
 The stated noise: ``disp_sigma_m[k]``, the per-axis 1-σ of the displacement from the survey's DVL
 statement (its displacement fraction of the step's length, or its white velocity noise
