@@ -93,9 +93,9 @@ def _main(argv: Sequence[str] | None) -> int:
     if result.status == "multimodal":
         print("the pose is ambiguous: " + "; ".join(
             f"mode at b ({m['centre_b_m'][0]:.0f}, {m['centre_b_m'][1]:.0f}) m, heading "
-            f"{m['heading_rad'] * 57.29578:.1f} deg, mass {m['mass']:.2f}" for m in result.modes))
+            f"{_deg(m['heading_rad']):.1f} deg, mass {m['mass']:.2f}" for m in result.modes))
     print(f"final vehicle in b: ({result.pos_b_m[-1, 0]:.2f}, {result.pos_b_m[-1, 1]:.2f}) m "
-          f"± {result.pos_sigma_m[-1]:.2f} m; iceberg heading {result.heading_rad[-1] * 57.29578:.3f} "
+          f"± {result.pos_sigma_m[-1]:.2f} m; iceberg heading {_deg(result.heading_rad[-1]):.3f} "
           f"± {result.heading_sigma_rad[-1] * 57.29578:.3f} deg")
     if result.rate_fit_rad_s is not None:
         deg_h = 180.0 / 3.141592653589793 * 3600.0
@@ -104,6 +104,11 @@ def _main(argv: Sequence[str] | None) -> int:
     print(f"wrote localization.nc, vehicle_in_b.tum, iceberg_in_ned.tum, summary.json"
           f"{'' if args.no_plot else ', localization.png'} in {out}")
     return 0
+
+
+def _deg(angle_rad: float) -> float:
+    """An angle in degrees in [-180, 180)."""
+    return (angle_rad * 57.29577951308232 + 180.0) % 360.0 - 180.0
 
 
 def _estimate_path(map_dir: str):

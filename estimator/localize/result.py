@@ -13,8 +13,10 @@
 The reported σ's are the heaviest mode's particle spread plus floors the spread cannot show, since
 the filter weighs every range as if the map were exact up to its σ: the vehicle's position adds the
 map's median per-axis σ and the range σ (the map's error moves the vehicle with it), the heading
-adds the INS's stated heading σ and √2 σ_map / ℓ (ℓ the wall seen so far, 10–500 m), the origin
-adds the stated GPS σ.
+adds the INS's stated heading σ and √2 σ_map / ℓ (ℓ the wall seen so far, 10 m up to
+``shape_corr_m`` = 100 m: the map's shape error is correlated along the wall, so a longer stretch of
+wall does not average it away; the map's local piece may be turned by that much), and that heading
+floor's lever on the range vector goes into the position too; the origin adds the stated GPS σ.
 
 ``status`` at the end: ``"converged"`` (one mode of mass ≥ ``converged_mass``, its spread within
 ``converged_sigma_m`` and ``converged_heading_rad``, not lost), ``"multimodal"`` (more than one
@@ -171,7 +173,7 @@ def _line_fit(t: np.ndarray, y: np.ndarray, corr_s: float) -> tuple[np.ndarray, 
 
 
 def summarise(trace: FilterTrace, steps: ReturnSteps, field_: MapField, cfg: LocalizeConfig, *,
-              rate_corr_s: float = 60.0, min_span_s: float = 60.0,
+              rate_corr_s: float = 60.0, min_span_s: float = 60.0, shape_corr_m: float = 100.0,
               epoch_utc: str | None = None) -> Localization:
     """The trace with the reported σ's, the convergence, the status and the fitted rates."""
     k_n = trace.t_s.size
@@ -182,9 +184,12 @@ def summarise(trace: FilterTrace, steps: ReturnSteps, field_: MapField, cfg: Loc
     floor_pos = field_.map_sigma_m ** 2 + steps.range_sigma_m ** 2
     pos_cov = trace.pos_b_cov_m2 + floor_pos * np.eye(2)
     travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(steps.disp_ned_m[1:], axis=1))])
-    seen = np.clip(travelled, 10.0, 500.0)
-    heading_sigma = np.sqrt(trace.heading_sigma_rad ** 2 + steps.heading_sigma_rad ** 2
-                            + 2.0 * (field_.map_sigma_m / seen) ** 2)
+    seen = np.clip(travelled, 10.0, shape_corr_m)
+    heading_floor2 = steps.heading_sigma_rad ** 2 + 2.0 * (field_.map_sigma_m / seen) ** 2
+    heading_sigma = np.sqrt(trace.heading_sigma_rad ** 2 + heading_floor2)
+    # the heading floor turns the range vector: its lever on the wall point
+    lever2 = heading_floor2 * np.sum(steps.range_ned_m ** 2, axis=1) / 2.0
+    pos_cov = pos_cov + lever2[:, None, None] * np.eye(2)
     origin_cov = trace.origin_cov_m2 + (floor_pos + steps.gps_sigma_m ** 2) * np.eye(2)
     if trace.lost[-1]:
         status = "lost"
