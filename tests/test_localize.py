@@ -170,3 +170,18 @@ def test_command_line_writes_the_trajectories(small_return, tmp_path):
     assert json.loads((out / "summary.json").read_text())["status"] in ("converged", "multimodal", "lost",
                                                                          "not converged")
     assert main([str(tmp_path), str(tmp_path / "ret.nc"), "--out", str(tmp_path / "x")]) == 2
+
+
+def test_prior_from_the_map_needs_both_epochs(small_return):
+    import dataclasses
+
+    from estimator.localize.run import prior_from_map
+
+    est, _, ret, rtruth = small_return
+    with pytest.raises(EstimatorError, match=r"survey None"):
+        prior_from_map(est, dataclasses.replace(ret, epoch_utc=None))
+    north, east = prior_from_map(est, ret)
+    # the map's last position carried on for an hour: the truth's b origin lies within the drift's
+    # change over that hour (speed ≤ 0.15 m/s turning: well under 1 km) plus the gauge offset
+    true = rtruth.motion_pos_ned_m[0, :2]
+    assert np.hypot(north - true[0], east - true[1]) < 1000.0
