@@ -9,15 +9,16 @@ finished run and ``--resume`` skips them), then a Markdown table of medians and 
     python -m experiments.faults_study --seeds 0-19 --nees-seeds 0-49 --out reports/faults/runs
     python -m experiments.faults_study --summarize --out reports/faults/runs    # tables only
 
-Cases (scenario ``paper`` unless named): ``paper`` and ``full`` on the same surveys; ``full`` with
-the true heading given (the floor), also on ``paper-physical`` (the other DVL noise model); the
-robust fit (``paper`` + Cauchy IRLS on A2/A4 + DVL screening) on clean data and with 5 % DVL outliers
-at 10 σ, one 60 s dropout, sentinels + duplicated + jittered timestamps, and survey loop closures with
-10 % false pairs; the same without robustness for comparison. Faults as real missions have them
-(``paper``): false pairs 3–20 m from the true partner, 5 % DVL outliers at 3 σ and 5 σ, GPS fixes
-of σ 5 m and one gross fix, a DVL clock offset and drift, an INS jump, an abort before the loop
-closes, multibeam water-column and second-side returns (with ICP pairs, through which the multibeam
-enters the fit).
+The cases (:mod:`experiments.faults_cases`; ``--cases`` takes case names and the groups of
+:data:`CASE_GROUPS`, ``--exclude`` leaves cases or groups out): ``summary``, the older study of
+``reports/faults/summary.md`` (``paper`` and ``full`` on the same surveys, the true-heading floor,
+the robust fit against 10 σ outliers, dropouts, dirty timestamps and false loop pairs); ``hard``, the
+faults of issue 21 at every size it lists, under the ``paper`` method, the ``robust`` preset and
+``auto`` (``reports/faults/hard/``); ``multibeam``, the multibeam's water-column and second-side
+returns through ICP pairs; ``burst``, a burst of GPS fixes per surfacing with and without one gross
+fix. A run's warnings that say the map must not be trusted (:data:`FLAG_WARNINGS`) count as a flag::
+
+    python -m experiments.faults_study --cases hard multibeam --exclude burst --seeds 0-19 --out DIR
 """
 
 from __future__ import annotations
@@ -44,133 +45,30 @@ from estimator.commandline import (
     run,
 )
 from estimator.errors import EstimatorError
+from experiments.faults_cases import CASE_GROUPS, CASES, NEES_CASE, RATIOS
 from experiments.study_options import add_run_options, check_workers
 from icesim.scenario import ScenarioError
 
 log = logging.getLogger(__name__)
 
-ROBUST = {"robust.loss": "cauchy"}
-PLAIN = {"screening.dvl": False}
-OUTLIERS = {"faults.dvl_outlier_fraction": 0.05, "faults.dvl_outlier_sigma": 10.0}
-DROPOUT = {"faults.dvl_dropout_count": 1, "faults.dvl_dropout_duration_s": 60.0}
-DIRTY_TIME = {"faults.dvl_sentinel_fraction": 0.02, "faults.duplicate_fraction": 0.02,
-              "faults.time_jitter_s": 0.01, "faults.dvl_dropout_count": 1,
-              "faults.dvl_dropout_mode": "lock_loss"}
-LOOPS = {"faults.loop_closures": True}
-FALSE_LOOPS = {"faults.loop_closures": True, "faults.false_pair_fraction": 0.1}
-DENSE = {"faults.loop_closure_spacing_s": 2.0}   # ≈ 65 detections over the overlap instead of ≈ 13
-# faults as real missions have them (docs/simulation.md, "Faults as real missions have them")
-NEAR_FALSE_LOOPS = FALSE_LOOPS | {"faults.false_pair_min_offset_m": 3.0,
-                                  "faults.false_pair_max_offset_m": 20.0}
-GPS_SIGMA = {"faults.gps_fix_sigma_m": 5.0}
-GPS_GROSS = {"faults.gps_gross_fix_m": 50.0, "faults.gps_gross_fix": "end"}
-CLOCK = {"faults.dvl_clock_offset_s": 0.5}
-CLOCK_DRIFT = {"faults.dvl_clock_offset_s": 0.1, "faults.dvl_clock_drift_ppm": 100.0}
-INS_JUMP = {"faults.ins_jump_m": 10.0, "faults.ins_jump_at_fraction": 0.5}
-ABORT = {"faults.abort_fraction": 0.85}   # before the loop closes: no overlap
-WATER_COLUMN = {"faults.multibeam_water_column_fraction": 0.02}
-SECOND_SIDE = {"faults.multibeam_second_side_fraction": 0.02}
-ICP = {"pairs.source": "icp"}
-OUTLIERS_3 = {"faults.dvl_outlier_fraction": 0.05, "faults.dvl_outlier_sigma": 3.0}
-OUTLIERS_5 = {"faults.dvl_outlier_fraction": 0.05, "faults.dvl_outlier_sigma": 5.0}
+__all__ = ["CASES", "CASE_GROUPS", "FLAG_WARNINGS", "NEES_CASE", "RATIOS", "expand_cases", "load_rows",
+           "run_study", "specs", "summary_markdown"]
 
-CASES: dict[str, dict[str, Any]] = {
-    "paper": {"method": "paper"},
-    "full": {"method": "full"},
-    "full_floor": {"method": "full", "known_heading": True},
-    # what the DVL alone permits: the INS made perfect, the true heading given
-    "full_floor_nav_off": {"method": "full", "known_heading": True,
-                           "scenario_overrides": {"nav.noise_enabled": False}},
-    "matched": {"method": "matched"},
-    # the consistency check where the noise model is complete: the DVL's stated noise only
-    "full_nav_off": {"method": "full", "scenario_overrides": {"nav.noise_enabled": False}},
-    "full_physical": {"method": "full", "scenario": "paper-physical"},
-    "full_physical_floor": {"method": "full", "scenario": "paper-physical", "known_heading": True},
-    "robust_clean": {"method": "paper", "method_overrides": ROBUST},
-    "robust_outliers": {"method": "paper", "method_overrides": ROBUST, "scenario_overrides": OUTLIERS},
-    "plain_clean": {"method": "paper", "method_overrides": PLAIN},
-    "plain_outliers": {"method": "paper", "method_overrides": PLAIN, "scenario_overrides": OUTLIERS},
-    "robust_dropout": {"method": "paper", "method_overrides": ROBUST, "scenario_overrides": DROPOUT},
-    "plain_dropout": {"method": "paper", "method_overrides": PLAIN, "scenario_overrides": DROPOUT},
-    "robust_sentinels_dups": {"method": "paper", "method_overrides": ROBUST,
-                              "scenario_overrides": DIRTY_TIME},
-    "robust_loops_clean": {"method": "paper", "method_overrides": ROBUST | {"pairs.source": "survey"},
-                           "scenario_overrides": LOOPS},
-    "robust_loops_false": {"method": "paper", "method_overrides": ROBUST | {"pairs.source": "survey"},
-                           "scenario_overrides": FALSE_LOOPS},
-    "plain_loops_false": {"method": "paper", "method_overrides": {"pairs.source": "survey"},
-                          "scenario_overrides": FALSE_LOOPS},
-    "robust_loops_clean_dense": {"method": "paper", "method_overrides": ROBUST | {"pairs.source": "survey"},
-                                 "scenario_overrides": LOOPS | DENSE},
-    "robust_loops_false_dense": {"method": "paper", "method_overrides": ROBUST | {"pairs.source": "survey"},
-                                 "scenario_overrides": FALSE_LOOPS | DENSE},
-    "robust_loops_false_near": {"method": "paper", "method_overrides": ROBUST | {"pairs.source": "survey"},
-                                "scenario_overrides": NEAR_FALSE_LOOPS},
-    "paper_outliers_3sigma": {"method": "paper", "scenario_overrides": OUTLIERS_3},
-    "paper_outliers_5sigma": {"method": "paper", "scenario_overrides": OUTLIERS_5},
-    "paper_gps_sigma5": {"method": "paper", "scenario_overrides": GPS_SIGMA},
-    "paper_gps_gross": {"method": "paper", "scenario_overrides": GPS_GROSS},
-    "paper_clock_offset": {"method": "paper", "scenario_overrides": CLOCK},
-    "paper_clock_drift": {"method": "paper", "scenario_overrides": CLOCK_DRIFT},
-    "paper_ins_jump": {"method": "paper", "scenario_overrides": INS_JUMP},
-    "paper_abort": {"method": "paper", "scenario_overrides": ABORT},
-    # the same faults under the `robust` preset (the ping screen, INS jumps removed, Cauchy on A2, A4)
-    "rpreset_clean": {"method": "robust"},
-    "rpreset_outliers_3sigma": {"method": "robust", "scenario_overrides": OUTLIERS_3},
-    "rpreset_outliers_5sigma": {"method": "robust", "scenario_overrides": OUTLIERS_5},
-    "rpreset_outliers_10sigma": {"method": "robust", "scenario_overrides": OUTLIERS},
-    "rpreset_gps_sigma5": {"method": "robust", "scenario_overrides": GPS_SIGMA},
-    "rpreset_clock_given": {"method": "robust", "scenario_overrides": CLOCK,
-                            "method_overrides": {"robust.dvl_clock_offset_s": 0.5}},   # as CLOCK
-    "rpreset_ins_jump": {"method": "robust", "scenario_overrides": INS_JUMP},
-    "rpreset_abort": {"method": "robust", "scenario_overrides": ABORT},
-    # the multibeam reaches the fit through ICP pairs (a DVL-track fit simulates no multibeam)
-    "icp_clean": {"method": "paper", "method_overrides": ICP},
-    "icp_mb_water_column": {"method": "paper", "method_overrides": ICP, "scenario_overrides": WATER_COLUMN},
-    "icp_mb_second_side": {"method": "paper", "method_overrides": ICP, "scenario_overrides": SECOND_SIDE},
-}
-NEES_CASE = "full"
 
-# (label, case, reference case, requirement as a ratio bound or None)
-RATIOS = [
-    ("full / paper (same surveys)", "full", "paper", 0.6),
-    ("full / true-heading floor, paper DVL noise", "full", "full_floor", 1.5),
-    ("true-heading floor with a perfect INS (DVL noise only) / paper", "full_floor_nav_off", "paper", None),
-    ("matched (2 s) / paper", "matched", "paper", None),
-    ("full / true-heading floor, physical DVL noise", "full_physical", "full_physical_floor", 1.5),
-    ("5 % outliers at 10 sigma, robust / clean", "robust_outliers", "robust_clean", 1.10),
-    ("5 % outliers at 10 sigma, non-robust / clean", "plain_outliers", "plain_clean", None),
-    ("one 60 s dropout, robust / clean", "robust_dropout", "robust_clean", 1.10),
-    ("one 60 s dropout, without screening or bridging / clean", "plain_dropout", "plain_clean", None),
-    ("10 % false loop pairs, robust / clean pairs", "robust_loops_false", "robust_loops_clean", 1.20),
-    ("10 % false loop pairs, non-robust / clean pairs", "plain_loops_false", "robust_loops_clean", None),
-    ("10 % false loop pairs, 2 s detection spacing, robust / clean pairs", "robust_loops_false_dense",
-     "robust_loops_clean_dense", 1.20),
-    ("sentinels + duplicated + jittered times + lock loss / clean", "robust_sentinels_dups",
-     "robust_clean", None),
-    ("10 % false loop pairs 3-20 m from the true partner, robust / clean pairs", "robust_loops_false_near",
-     "robust_loops_clean", 1.20),
-    ("5 % outliers at 3 sigma / clean", "paper_outliers_3sigma", "paper", 1.15),
-    ("5 % outliers at 5 sigma / clean", "paper_outliers_5sigma", "paper", 1.15),
-    ("GPS fixes with sigma 5 m / exact fixes", "paper_gps_sigma5", "paper", 1.20),
-    ("DVL clock 0.5 s late / clean", "paper_clock_offset", "paper", 1.10),
-    ("DVL clock 0.1 s + 100 ppm / clean", "paper_clock_drift", "paper", None),
-    ("one gross GPS fix (50 m) / clean (flag or refuse; else <= 2)", "paper_gps_gross", "paper", None),
-    ("INS jump of 10 m / clean (flag or refuse; else <= 2)", "paper_ins_jump", "paper", None),
-    ("aborted at 85 %, no overlap / clean (flag or refuse)", "paper_abort", "paper", None),
-    ("5 % outliers at 3 sigma, robust preset / clean", "rpreset_outliers_3sigma", "rpreset_clean", 1.15),
-    ("5 % outliers at 5 sigma, robust preset / clean", "rpreset_outliers_5sigma", "rpreset_clean", 1.15),
-    ("5 % outliers at 10 sigma, robust preset / clean", "rpreset_outliers_10sigma", "rpreset_clean", 1.15),
-    ("GPS fixes with sigma 5 m, robust preset / exact fixes", "rpreset_gps_sigma5", "rpreset_clean", 1.20),
-    ("DVL clock 0.5 s late, offset given, robust preset / clean", "rpreset_clock_given", "rpreset_clean",
-     1.10),
-    ("INS jump of 10 m, robust preset (removed) / clean", "rpreset_ins_jump", "rpreset_clean", None),
-    ("aborted at 85 %, no overlap, robust preset / clean (flag or refuse)", "rpreset_abort", "rpreset_clean",
-     None),
-    ("2 % multibeam water-column returns, ICP pairs / clean", "icp_mb_water_column", "icp_clean", None),
-    ("2 % multibeam beams tried for a second side, ICP pairs / clean", "icp_mb_second_side", "icp_clean",
-     None),
-]
+def expand_cases(names: Sequence[str] | None, exclude: Sequence[str] = ()) -> list[str] | None:
+    """The case names of ``names`` (case names or :data:`CASE_GROUPS` names, in order, once each;
+    None: every case) without those of ``exclude`` (names or groups); None if nothing is chosen
+    or left out (every case)."""
+    def expand(items: Sequence[str]) -> list[str]:
+        out: list[str] = []
+        for item in items:
+            out += CASE_GROUPS.get(item, (item,))
+        return list(dict.fromkeys(out))
+
+    if not names and not exclude:
+        return None
+    dropped = set(expand(exclude))
+    return [name for name in expand(names or list(CASES)) if name not in dropped]
 
 
 def specs(seeds: Sequence[int], nees_seeds: Sequence[int] = (), cases: Sequence[str] | None = None,
@@ -238,15 +136,18 @@ def run_study(out: Path, seeds: Sequence[int], nees_seeds: Sequence[int] = (), *
 
 
 # the fit's warnings that flag a fault (estimator.fault_checks): the map must not be trusted
-FLAG_WARNINGS = ("do not trust this map", "INS position jump")
+FLAG_WARNINGS = ("do not trust this map", "INS position jump", "GPS fix rejected")
+UNFLAGGED_BOUND = 2.0   # issue 21: no fault gives an unflagged map worse than 2 × its reference
 
 
 def _flag_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
     """Per case of the ratio table: runs refused with an error, mapped and flagged by the fit's
     warnings (:data:`FLAG_WARNINGS`), mapped unflagged, and the worst unflagged map over the same
-    seed's reference map (the issue's bound for faults the fit must flag: 2)."""
+    seed's reference map, with its seed, against the issue's bound :data:`UNFLAGGED_BOUND`; then
+    the worst over every case."""
     lines = ["", "| case | refused | mapped, flagged | mapped, unflagged | worst unflagged / same seed's "
-             "reference |", "|---|---|---|---|---|"]
+             f"reference (seed) | <= {UNFLAGGED_BOUND:g} |", "|---|---|---|---|---|---|"]
+    worst_of_all: tuple[float, str, int] | None = None
     for _, case, ref, _ in RATIOS:
         group = [r for r in by.get(case, []) if r["seed"] in seeds]
         if not group or ref not in by:
@@ -254,11 +155,20 @@ def _flag_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
         ok = [r for r in group if r["status"] == "ok"]
         flagged = [r for r in ok if any(w in (r.get("warnings") or "") for w in FLAG_WARNINGS)]
         reference = {r["seed"]: r["rms_warp_m"] for r in by[ref] if r["status"] == "ok"}
-        ratios = [r["rms_warp_m"] / reference[r["seed"]] for r in ok
+        ratios = [(r["rms_warp_m"] / reference[r["seed"]], r["seed"]) for r in ok
                   if r not in flagged and r["seed"] in reference]
-        worst = f"{max(ratios):.2f}" if ratios else "—"
+        worst, holds = "—", ""
+        if ratios:
+            ratio, seed = max(ratios)
+            worst, holds = f"{ratio:.2f} ({seed})", "yes" if ratio <= UNFLAGGED_BOUND else "NO"
+            if worst_of_all is None or ratio > worst_of_all[0]:
+                worst_of_all = (ratio, case, seed)
         lines.append(f"| {case} | {len(group) - len(ok)} | {len(flagged)} | {len(ok) - len(flagged)} "
-                     f"| {worst} |")
+                     f"| {worst} | {holds} |")
+    if worst_of_all is not None:
+        ratio, case, seed = worst_of_all
+        lines += ["", f"Worst unflagged map over every case: {ratio:.2f} x its reference ({case}, "
+                  f"seed {seed})."]
     return lines
 
 
@@ -336,7 +246,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"more seeds for the NEES case `{NEES_CASE}` (default 0-49)")
     parser.add_argument("--out", type=Path, default=Path("faults-study"), metavar="DIR",
                         help="folder of the run files and summary.md (default faults-study/)")
-    parser.add_argument("--cases", nargs="+", choices=list(CASES), help="run only these cases")
+    parser.add_argument("--cases", nargs="+", choices=[*CASES, *CASE_GROUPS], metavar="CASE",
+                        help="run only these cases, or the cases of a group: "
+                        + ", ".join(f"{g} ({len(c)})" for g, c in CASE_GROUPS.items()))
+    parser.add_argument("--exclude", nargs="+", default=[], choices=[*CASES, *CASE_GROUPS], metavar="CASE",
+                        help="leave out these cases or groups (e.g. burst, until the GPS-burst keys exist)")
     parser.add_argument("--set", dest="scenario_set", action="append", default=[], metavar="KEY=VALUE",
                         help="set a scenario key in every case, value as TOML (repeatable): a scenario "
                         "of your own making around paper")
@@ -352,6 +266,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = parse_seeds(args.seeds, "--seeds")
     nees_seeds = parse_seeds(args.nees_seeds, "--nees-seeds")
     check_workers(args.workers)
+    cases = expand_cases(args.cases, args.exclude)
+    if cases == []:
+        raise UsageError(f"--cases {args.cases} --exclude {args.exclude}: leaves no case to run")
     if args.summarize:
         if not out.is_dir():
             raise UsageError(f"--out {str(out)!r}: no such folder to summarize")
@@ -360,7 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from experiments.run import validate_spec
 
         scenario_set = parse_assignments(args.scenario_set, "--set")
-        for name, spec in specs(seeds[:1], (), args.cases, scenario_set):  # one spec per case: the values
+        for name, spec in specs(seeds[:1], (), cases, scenario_set):  # one spec per case: the values
             try:
                 validate_spec(spec)
             except ValueError as exc:
@@ -373,7 +290,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 log.info("%d runs in %s: %d finished, %d to run", total, out, skipped, total - skipped)
 
             rows = run_study(out, seeds, nees_seeds, workers=args.workers, scheduler=args.scheduler,
-                             resume=args.resume, cases=args.cases, on_start=on_start,
+                             resume=args.resume, cases=cases, on_start=on_start,
                              progress=lambda: bar.update(1), scenario_set=scenario_set)
     text = summary_markdown(rows, seeds, nees_seeds)
     (out / "summary.md").write_text(text, encoding="utf-8")
