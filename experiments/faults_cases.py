@@ -77,6 +77,9 @@ FAULT_SIZES: list[tuple[str, dict[str, Any], str, dict[str, Any], str, float | N
     *((f"abort_{p}pct", {"faults.abort_fraction": p / 100}, "paper rpreset" + " auto" * (p == 85), {},
        "clean", None, f"aborted at {p} %, no overlap", "clean (flag or refuse)") for p in (70, 85)),
 ]
+# the faults at the issue's own size (where auto runs), and the single-fix gross GPS fix
+ISSUE_FAULTS = {"clean", "loops_clean", "loops_false_near", "gps_gross",
+                *(fault for fault, _, fits, *_ in FAULT_SIZES if "auto" in fits.split())}
 GIVEN_TO = ("rpreset", "auto")   # the fits a fault's size is given to (``paper`` is told nothing)
 
 CASES: dict[str, dict[str, Any]] = {
@@ -191,6 +194,12 @@ CASE_GROUPS: dict[str, tuple[str, ...]] = {
     "summary": SUMMARY_CASES,
     "hard": ("paper", "robust_loops_clean", *(name for name in CASES if name not in SUMMARY_CASES
                                              and name not in MULTIBEAM_CASES)),
+    # the hard faults at the issue's own size of each (the acceptance's rows; auto's cases and their
+    # paper / robust-preset siblings), with the single-fix gross GPS fix: a cheaper second scenario
+    "issue_sizes": ("paper", "robust_loops_clean", "robust_loops_false_near", *(
+        name for name in CASES if name not in SUMMARY_CASES and name not in MULTIBEAM_CASES
+        and (name.removeprefix("paper_").removeprefix("rpreset_").removeprefix("auto_").removesuffix("_given")
+             in ISSUE_FAULTS))),
     "multibeam": MULTIBEAM_CASES,
     "burst": BURST_CASES,
 }

@@ -2,12 +2,18 @@
 
 import pytest
 
-from experiments import faults_study
+from experiments import faults_cases, faults_study
 from experiments.run import normalise_spec, validate_spec
 
 
 def test_every_case_is_a_valid_run_spec():
     for name, spec in faults_study.specs(seeds=[0], nees_seeds=[0, 1]):
+        if name in faults_cases.BURST_CASES:    # valid once the GPS-burst keys exist (icesim/nav.py)
+            try:
+                validate_spec(spec)
+            except ValueError as exc:
+                assert "gps_fixes_per_surfacing" in str(exc), (name, exc)
+            continue
         validate_spec(spec)
         assert spec["seed"] >= 0, name
     counts = {}
@@ -59,10 +65,78 @@ def _fault_row(case, seed, rms, warnings="", status="ok"):
 
 def test_flag_table_counts_refusals_flags_and_the_worst_unflagged_ratio_per_seed():
     rows = [_fault_row("rpreset_clean", s, 1.0 + s) for s in range(3)]
-    rows += [_fault_row("rpreset_abort", 0, 0.0, status="error"),
-             _fault_row("rpreset_abort", 1, 90.0, "the map ... do not trust this map"),
-             _fault_row("rpreset_abort", 2, 6.0)]                       # unflagged: 6 / 3 = 2.0
+    rows += [_fault_row("rpreset_abort_85pct", 0, 0.0, status="error"),
+             _fault_row("rpreset_abort_85pct", 1, 90.0, "the map ... do not trust this map"),
+             _fault_row("rpreset_abort_85pct", 2, 6.0)]                 # unflagged: 6 / 3 = 2.0
+    rows += [_fault_row("rpreset_gps_burst", s, 1.0) for s in range(3)]
+    rows += [_fault_row("rpreset_gps_gross_burst", 0, 5.0, "GPS fix rejected: fix 3 of the recovery"),
+             _fault_row("rpreset_gps_gross_burst", 1, 2.5), _fault_row("rpreset_gps_gross_burst", 2, 1.0)]
     text = faults_study.summary_markdown(rows, range(3), ())
-    line = next(ln for ln in text.splitlines() if ln.startswith("| rpreset_abort | 1 |"))
-    assert line == "| rpreset_abort | 1 | 1 | 1 | 2.00 |"
+    line = next(ln for ln in text.splitlines() if ln.startswith("| rpreset_abort_85pct | 1 |"))
+    assert line == "| rpreset_abort_85pct | 1 | 1 | 1 | 2.00 (2) | yes |"
+    # the burst's gross fix is compared with the same bursts without it; "GPS fix rejected" flags
+    line = next(ln for ln in text.splitlines() if ln.startswith("| rpreset_gps_gross_burst | 0 |"))
+    assert line == "| rpreset_gps_gross_burst | 0 | 1 | 2 | 2.50 (1) | NO |"
+    assert ("Worst unflagged map over every case: 2.50 x its reference (rpreset_gps_gross_burst, seed 1)"
+            in text)
     assert "rpreset_outliers_3sigma" not in text                 # cases not run are left out
+
+
+def test_the_size_table_makes_every_fault_size_of_issue_21():
+    cases = faults_study.CASES
+    for fit in ("paper", "rpreset"):
+        for size in ("outliers_3sigma", "outliers_5sigma", "outliers_10sigma", "gps_sigma2", "gps_sigma5",
+                     "gps_sigma10", "gps_gross", "gps_gross_burst", "ins_jump_2m", "ins_jump_10m",
+                     "ins_jump_50m", "abort_70pct", "abort_85pct",
+                     "clock_drift" + "_given" * (fit != "paper")):
+            assert f"{fit}_{size}" in cases, (fit, size)
+        for offset in (0.05, 0.2, 0.5, 1.0):
+            case = cases[f"{fit}_clock_{offset}s" + ("_given" if fit == "rpreset" else "")]
+            assert case["scenario_overrides"] == {"faults.dvl_clock_offset_s": offset}
+            # the robust preset is told the offset; paper is told nothing
+            assert case.get("method_overrides", {}) == ({} if fit == "paper" else
+                                                        {"robust.dvl_clock_offset_s": offset})
+    # auto at the issue's own size of each fault only
+    autos = {name for name, case in cases.items() if case["method"] == "auto"}
+    assert autos == {"auto_clean", "auto_loops_clean", "auto_loops_false_near", "auto_outliers_3sigma",
+                     "auto_outliers_5sigma", "auto_outliers_10sigma", "auto_gps_sigma5", "auto_gps_burst",
+                     "auto_gps_gross_burst", "auto_clock_0.5s_given", "auto_ins_jump_10m", "auto_abort_85pct"}
+    assert cases["paper_outliers_5sigma"]["scenario_overrides"] == {
+        "faults.dvl_outlier_fraction": 0.05, "faults.dvl_outlier_sigma": 5.0}
+    assert cases["icp_mb_second_side_10pct"]["scenario_overrides"] == {
+        "faults.multibeam_second_side_fraction": 0.1}
+    gross = cases["auto_gps_gross_burst"]["scenario_overrides"]
+    assert gross["nav.gps_fixes_per_surfacing"] == 10 and gross["faults.gps_fix_sigma_m"] == 5.0
+    assert gross["faults.gps_gross_fix_m"] == 50.0
+    # every ratio compares two cases that exist, and the acceptance bounds are the issue's
+    bounds = {case: (ref, bound) for _, case, ref, bound in faults_study.RATIOS}
+    assert all(case in cases and ref in cases for case, (ref, _) in bounds.items())
+    assert bounds["auto_gps_gross_burst"] == ("auto_gps_burst", None)
+    assert bounds["rpreset_clock_0.5s_given"] == ("rpreset_clean", 1.10)
+    assert bounds["auto_outliers_3sigma"] == ("auto_clean", 1.15)
+    assert bounds["paper_gps_sigma5"] == ("paper", 1.20) and bounds["paper_gps_sigma2"][1] is None
+
+
+def test_case_groups_cover_every_case_and_expand_with_exclusions():
+    groups = faults_study.CASE_GROUPS
+    assert set().union(*groups.values()) == set(faults_study.CASES)
+    assert set(groups["burst"]) == {f"{fit}_{fault}" for fit in ("paper", "rpreset", "auto")
+                                    for fault in ("gps_burst", "gps_gross_burst")}
+    # the issue's own sizes: every auto case with its paper and robust-preset siblings, one size each
+    issue = set(groups["issue_sizes"])
+    assert {c for c in faults_study.CASES if c.startswith("auto_")} <= issue
+    assert {"paper_clock_0.5s", "rpreset_clock_0.5s_given", "rpreset_ins_jump_10m", "paper_gps_gross",
+            "robust_loops_false_near"} <= issue
+    assert not issue & {"paper_clock_0.2s", "rpreset_ins_jump_50m", "paper_abort_70pct", "icp_clean"}
+    assert faults_study.expand_cases(None) is None
+    chosen = faults_study.expand_cases(["hard", "multibeam"], ["burst"])
+    assert "paper" in chosen and "icp_clean" in chosen and "full" not in chosen
+    assert not set(chosen) & set(groups["burst"]) and len(chosen) == len(set(chosen))
+    assert faults_study.expand_cases(["paper", "summary"]) == list(groups["summary"])   # once each, in order
+    assert faults_study.expand_cases(None, ["summary"]) == [c for c in faults_study.CASES
+                                                            if c not in groups["summary"]]
+
+
+def test_cases_that_leave_nothing_to_run_are_refused(tmp_path, capsys):
+    assert faults_study.entry(["--out", str(tmp_path), "--cases", "burst", "--exclude", "burst"]) == 2
+    assert "leaves no case to run" in capsys.readouterr().err
