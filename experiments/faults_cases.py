@@ -189,17 +189,44 @@ MULTIBEAM_CASES = tuple(name for name in CASES if name.startswith("icp_"))
 BURST_CASES = tuple(name for name, case in CASES.items()
                     if "nav.gps_fixes_per_surfacing" in case.get("scenario_overrides", {}))
 # --cases takes these names for their cases: the older study, the hard faults (with the clean
-# `paper` and loop references, without the multibeam's), the multibeam's and the GPS bursts'
+# `paper` and loop references, without the multibeam's), the hard faults at the issue's own sizes,
+# the multibeam's, auto's (the costly fits: run them last) and the GPS bursts'
 CASE_GROUPS: dict[str, tuple[str, ...]] = {
     "summary": SUMMARY_CASES,
     "hard": ("paper", "robust_loops_clean", *(name for name in CASES if name not in SUMMARY_CASES
                                              and name not in MULTIBEAM_CASES)),
-    # the hard faults at the issue's own size of each (the acceptance's rows; auto's cases and their
-    # paper / robust-preset siblings), with the single-fix gross GPS fix: a cheaper second scenario
+    # the acceptance's rows: auto's cases with their paper and robust-preset siblings, and the
+    # single-fix gross GPS fix (a cheaper study of a second scenario)
     "issue_sizes": ("paper", "robust_loops_clean", "robust_loops_false_near", *(
         name for name in CASES if name not in SUMMARY_CASES and name not in MULTIBEAM_CASES
         and (name.removeprefix("paper_").removeprefix("rpreset_").removeprefix("auto_").removesuffix("_given")
              in ISSUE_FAULTS))),
     "multibeam": MULTIBEAM_CASES,
+    "auto": tuple(name for name, case in CASES.items() if case["method"] == "auto"),
     "burst": BURST_CASES,
 }
+
+# issue 21's acceptance, one row per fault (the fault's suffix of the case names): a ratio of medians
+# with its bound, or (bound None) a fault the fit must flag or refuse
+ACCEPTANCE: list[tuple[str, float | None, str]] = [
+    *((f"5 % DVL outliers at {s} sigma", 1.15, f"outliers_{s}sigma") for s in (3, 5, 10)),
+    ("10 % false loop pairs 3-20 m from the true partner (survey pairs, Cauchy loss)", 1.20,
+     "loops_false_near"),
+    ("GPS fix errors of sigma 5 m / exact fixes", 1.20, "gps_sigma5"),
+    ("a DVL clock offset of 0.5 s (given to the robust preset and auto)", 1.10, "clock_0.5s"),
+    ("one gross GPS fix (50 m), single fixes", None, "gps_gross"),
+    ("one gross GPS fix (50 m) in a burst of 10 fixes", None, "gps_gross_burst"),
+    ("an INS jump of 10 m", None, "ins_jump_10m"),
+    ("aborted at 85 %, no overlap", None, "abort_85pct"),
+]
+
+
+def acceptance_case(fit: str, fault: str) -> str | None:
+    """The case of ``fault`` (a suffix of :data:`ACCEPTANCE`) under ``fit`` (a key of :data:`FITS`),
+    None if there is none; the survey's false loop pairs under ``paper`` are ``robust_loops_*``
+    (paper + the Cauchy loss)."""
+    prefix = "robust" if (fit, fault) == ("paper", "loops_false_near") else fit
+    for name in (f"{prefix}_{fault}", f"{prefix}_{fault}_given"):
+        if name in CASES:
+            return name
+    return None

@@ -45,7 +45,15 @@ from estimator.commandline import (
     run,
 )
 from estimator.errors import EstimatorError
-from experiments.faults_cases import CASE_GROUPS, CASES, NEES_CASE, RATIOS
+from experiments.faults_cases import (
+    ACCEPTANCE,
+    CASE_GROUPS,
+    CASES,
+    FIT_WORDS,
+    NEES_CASE,
+    RATIOS,
+    acceptance_case,
+)
 from experiments.study_options import add_run_options, check_workers
 from icesim.scenario import ScenarioError
 
@@ -172,6 +180,41 @@ def _flag_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
     return lines
 
 
+def _acceptance_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
+    """Issue 21's acceptance (:data:`experiments.faults_cases.ACCEPTANCE`), one column per fit: the
+    ratio of medians against the same fit's reference with its bound, or for a fault the fit must
+    flag, the runs flagged or refused of those run and the worst unflagged ratio (seed)."""
+    references = {case: ref for _, case, ref, _ in RATIOS}
+    lines = ["", "| acceptance (issue 21) | bound | " + " | ".join(FIT_WORDS.values()) + " |",
+             "|---|---|" + "---|" * len(FIT_WORDS)]
+    for label, bound, fault in ACCEPTANCE:
+        cells = []
+        for fit in FIT_WORDS:
+            case = acceptance_case(fit, fault)
+            ref = references.get(case)
+            group = [r for r in by.get(case, []) if r["seed"] in seeds]
+            if not group or ref not in by:
+                cells.append("—")
+                continue
+            ok = [r for r in group if r["status"] == "ok"]
+            vals = [r["rms_warp_m"] for r in ok if r.get("rms_warp_m") is not None]
+            base = [r["rms_warp_m"] for r in by[ref] if r["status"] == "ok" and r["seed"] in seeds
+                    and r.get("rms_warp_m") is not None]
+            if bound is not None:
+                ratio = float(np.median(vals)) / float(np.median(base)) if vals and base else float("nan")
+                cells.append(f"{ratio:.3f} ({'yes' if ratio <= bound else 'NO'}, {len(ok)}/{len(group)} ok)")
+                continue
+            flagged = [r for r in ok if any(w in (r.get("warnings") or "") for w in FLAG_WARNINGS)]
+            reference = {r["seed"]: r["rms_warp_m"] for r in by[ref] if r["status"] == "ok"}
+            ratios = [r["rms_warp_m"] / reference[r["seed"]] for r in ok
+                      if r not in flagged and r["seed"] in reference]
+            worst = f", worst unflagged {max(ratios):.2f}" if ratios else ""
+            cells.append(f"{len(group) - len(ok) + len(flagged)}/{len(group)} flagged or refused{worst}")
+        lines.append(f"| {label} | {'flag or refuse' if bound is None else f'<= {bound}'} | "
+                     + " | ".join(cells) + " |")
+    return lines
+
+
 def summary_markdown(rows: list[dict], seeds: Sequence[int], nees_seeds: Sequence[int] | None = None
                      ) -> str:
     """Medians over ``seeds`` per case, the ratio table, and the NEES figure of the NEES case over
@@ -208,6 +251,7 @@ def summary_markdown(rows: list[dict], seeds: Sequence[int], nees_seeds: Sequenc
         req = "reported" if bound is None else f"<= {bound}"
         holds = "" if bound is None else ("yes" if ratio <= bound else "NO")
         lines.append(f"| {label} | {ratio:.3f} | {req} | {holds} |")
+    lines += _acceptance_table(by, seeds)
     lines += _flag_table(by, seeds)
     flagged = [(case, [r for r in by.get(case, []) if r["status"] == "ok" and r["seed"] in seeds
                        and r.get("n_false_pairs") is not None]) for case in CASES]

@@ -128,6 +128,7 @@ def test_case_groups_cover_every_case_and_expand_with_exclusions():
     assert {"paper_clock_0.5s", "rpreset_clock_0.5s_given", "rpreset_ins_jump_10m", "paper_gps_gross",
             "robust_loops_false_near"} <= issue
     assert not issue & {"paper_clock_0.2s", "rpreset_ins_jump_50m", "paper_abort_70pct", "icp_clean"}
+    assert set(groups["auto"]) == {c for c in faults_study.CASES if c.startswith("auto_")}
     assert faults_study.expand_cases(None) is None
     chosen = faults_study.expand_cases(["hard", "multibeam"], ["burst"])
     assert "paper" in chosen and "icp_clean" in chosen and "full" not in chosen
@@ -140,3 +141,22 @@ def test_case_groups_cover_every_case_and_expand_with_exclusions():
 def test_cases_that_leave_nothing_to_run_are_refused(tmp_path, capsys):
     assert faults_study.entry(["--out", str(tmp_path), "--cases", "burst", "--exclude", "burst"]) == 2
     assert "leaves no case to run" in capsys.readouterr().err
+
+
+def test_acceptance_table_has_one_column_per_fit_with_ratio_or_flag_counts():
+    rows = [_fault_row(case, s, 1.0) for case in ("paper", "rpreset_clean", "auto_clean") for s in range(4)]
+    rows += [_fault_row("rpreset_outliers_5sigma", s, v) for s, v in enumerate((1.0, 1.1, 1.1, 1.9))]
+    rows += [_fault_row("auto_outliers_5sigma", s, 1.2) for s in range(4)]
+    rows += [_fault_row("auto_ins_jump_10m", 0, 0.0, status="error"),
+             _fault_row("auto_ins_jump_10m", 1, 3.0, "INS position jump of 10 m at t = 1000 s"),
+             _fault_row("auto_ins_jump_10m", 2, 1.7), _fault_row("auto_ins_jump_10m", 3, 1.1)]
+    text = faults_study.summary_markdown(rows, range(4), ())
+    line = next(ln for ln in text.splitlines() if ln.startswith("| 5 % DVL outliers at 5 sigma |"))
+    assert line == ("| 5 % DVL outliers at 5 sigma | <= 1.15 | — | 1.100 (yes, 4/4 ok) "
+                    "| 1.200 (NO, 4/4 ok) |")
+    line = next(ln for ln in text.splitlines() if ln.startswith("| an INS jump of 10 m |"))
+    assert line == ("| an INS jump of 10 m | flag or refuse | — | — "
+                    "| 2/4 flagged or refused, worst unflagged 1.70 |")
+    assert faults_cases.acceptance_case("paper", "loops_false_near") == "robust_loops_false_near"
+    assert faults_cases.acceptance_case("auto", "clock_0.5s") == "auto_clock_0.5s_given"
+    assert faults_cases.acceptance_case("auto", "gps_gross") is None
