@@ -180,6 +180,12 @@ def _flag_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
     return lines
 
 
+def paired_seeds(by: dict[str, list[dict]], case: str, ref: str, seeds: set[int]) -> set[int]:
+    """The seeds of ``seeds`` that both ``case`` and ``ref`` ran (refused or not): a ratio of
+    medians compares the same surveys, also when one case ran on fewer seeds."""
+    return ({r["seed"] for r in by.get(case, [])} & {r["seed"] for r in by.get(ref, [])}) & seeds
+
+
 def _acceptance_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
     """Issue 21's acceptance (:data:`experiments.faults_cases.ACCEPTANCE`), one column per fit: the
     ratio of medians against the same fit's reference with its bound, or for a fault the fit must
@@ -192,13 +198,14 @@ def _acceptance_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
         for fit in FIT_WORDS:
             case = acceptance_case(fit, fault)
             ref = references.get(case)
-            group = [r for r in by.get(case, []) if r["seed"] in seeds]
-            if not group or ref not in by:
+            both = paired_seeds(by, case, ref, seeds) if case and ref else set()
+            group = [r for r in by.get(case, []) if r["seed"] in both]
+            if not group:
                 cells.append("—")
                 continue
             ok = [r for r in group if r["status"] == "ok"]
             vals = [r["rms_warp_m"] for r in ok if r.get("rms_warp_m") is not None]
-            base = [r["rms_warp_m"] for r in by[ref] if r["status"] == "ok" and r["seed"] in seeds
+            base = [r["rms_warp_m"] for r in by[ref] if r["status"] == "ok" and r["seed"] in both
                     and r.get("rms_warp_m") is not None]
             if bound is not None:
                 ratio = float(np.median(vals)) / float(np.median(base)) if vals and base else float("nan")
@@ -224,9 +231,9 @@ def summary_markdown(rows: list[dict], seeds: Sequence[int], nees_seeds: Sequenc
         by.setdefault(row["case"], []).append(row)
     seeds = set(seeds)
 
-    def med(case: str, key: str = "rms_warp_m") -> float:
+    def med(case: str, key: str = "rms_warp_m", over: set[int] | None = None) -> float:
         vals = [r[key] for r in by.get(case, []) if r["status"] == "ok" and r.get(key) is not None
-                and r["seed"] in seeds]
+                and r["seed"] in (seeds if over is None else over)]
         return float(np.median(vals)) if vals else float("nan")
 
     def mean(case: str, key: str) -> float:
@@ -247,7 +254,8 @@ def summary_markdown(rows: list[dict], seeds: Sequence[int], nees_seeds: Sequenc
     for label, case, ref, bound in RATIOS:
         if case not in by or ref not in by:
             continue
-        ratio = med(case) / med(ref)
+        both = paired_seeds(by, case, ref, seeds)   # a case run on fewer seeds: the same seeds of ref
+        ratio = med(case, over=both) / med(ref, over=both)
         req = "reported" if bound is None else f"<= {bound}"
         holds = "" if bound is None else ("yes" if ratio <= bound else "NO")
         lines.append(f"| {label} | {ratio:.3f} | {req} | {holds} |")

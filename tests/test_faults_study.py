@@ -160,3 +160,11 @@ def test_acceptance_table_has_one_column_per_fit_with_ratio_or_flag_counts():
     assert faults_cases.acceptance_case("paper", "loops_false_near") == "robust_loops_false_near"
     assert faults_cases.acceptance_case("auto", "clock_0.5s") == "auto_clock_0.5s_given"
     assert faults_cases.acceptance_case("auto", "gps_gross") is None
+
+
+def test_a_case_run_on_fewer_seeds_is_compared_with_the_same_seeds_of_its_reference():
+    rows = [_fault_row("auto_clean", s, v) for s, v in enumerate((1.0, 1.0, 3.0, 3.0))]
+    rows += [_fault_row("auto_outliers_3sigma", s, 1.1) for s in (0, 1)]      # seeds 2, 3 not run
+    text = faults_study.summary_markdown(rows, range(4), ())
+    assert "| 5 % DVL outliers at 3 sigma, auto / clean | 1.100 | <= 1.15 | yes |" in text
+    assert "| 5 % DVL outliers at 3 sigma | <= 1.15 | — | — | 1.100 (yes, 2/2 ok) |" in text
