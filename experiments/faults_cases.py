@@ -184,6 +184,8 @@ _cases, _ratios = _fault_cases()
 CASES |= _cases
 RATIOS += _ratios
 NEES_CASE = "full"
+# the ratio rows that compare methods on clean surveys, not a fault with its reference
+METHOD_COMPARISONS = ("full", "full_floor_nav_off", "matched", "full_physical")
 MULTIBEAM_CASES = tuple(name for name in CASES if name.startswith("icp_"))
 # the cases that need the GPS-burst keys (nav.gps_fixes_per_surfacing): left out of a run until they exist
 BURST_CASES = tuple(name for name, case in CASES.items()

@@ -50,6 +50,7 @@ from experiments.faults_cases import (
     CASE_GROUPS,
     CASES,
     FIT_WORDS,
+    METHOD_COMPARISONS,
     NEES_CASE,
     RATIOS,
     acceptance_case,
@@ -149,7 +150,7 @@ UNFLAGGED_BOUND = 2.0   # issue 21: no fault gives an unflagged map worse than 2
 
 
 def _flag_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
-    """Per case of the ratio table: runs refused with an error, mapped and flagged by the fit's
+    """Per fault case of the ratio table (not the method comparisons): runs refused with an error, mapped and flagged by the fit's
     warnings (:data:`FLAG_WARNINGS`), mapped unflagged, and the worst unflagged map over the same
     seed's reference map, with its seed, against the issue's bound :data:`UNFLAGGED_BOUND`; then
     the worst over every case."""
@@ -158,7 +159,7 @@ def _flag_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
     worst_of_all: tuple[float, str, int] | None = None
     for _, case, ref, _ in RATIOS:
         group = [r for r in by.get(case, []) if r["seed"] in seeds]
-        if not group or ref not in by:
+        if not group or ref not in by or case in METHOD_COMPARISONS:
             continue
         ok = [r for r in group if r["status"] == "ok"]
         flagged = [r for r in ok if any(w in (r.get("warnings") or "") for w in FLAG_WARNINGS)]
@@ -173,6 +174,8 @@ def _flag_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
                 worst_of_all = (ratio, case, seed)
         lines.append(f"| {case} | {len(group) - len(ok)} | {len(flagged)} | {len(ok) - len(flagged)} "
                      f"| {worst} | {holds} |")
+    if len(lines) == 3:      # no fault case with its reference
+        return []
     if worst_of_all is not None:
         ratio, case, seed = worst_of_all
         lines += ["", f"Worst unflagged map over every case: {ratio:.2f} x its reference ({case}, "
@@ -217,9 +220,10 @@ def _acceptance_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
                       if r not in flagged and r["seed"] in reference]
             worst = f", worst unflagged {max(ratios):.2f}" if ratios else ""
             cells.append(f"{len(group) - len(ok) + len(flagged)}/{len(group)} flagged or refused{worst}")
-        lines.append(f"| {label} | {'flag or refuse' if bound is None else f'<= {bound}'} | "
-                     + " | ".join(cells) + " |")
-    return lines
+        if any(cell != "—" for cell in cells):
+            lines.append(f"| {label} | {'flag or refuse' if bound is None else f'<= {bound}'} | "
+                         + " | ".join(cells) + " |")
+    return lines if len(lines) > 3 else []
 
 
 def summary_markdown(rows: list[dict], seeds: Sequence[int], nees_seeds: Sequence[int] | None = None
