@@ -150,10 +150,10 @@ UNFLAGGED_BOUND = 2.0   # issue 21: no fault gives an unflagged map worse than 2
 
 
 def _flag_table(by: dict[str, list[dict]], seeds: set[int]) -> list[str]:
-    """Per fault case of the ratio table (not the method comparisons): runs refused with an error, mapped and flagged by the fit's
-    warnings (:data:`FLAG_WARNINGS`), mapped unflagged, and the worst unflagged map over the same
-    seed's reference map, with its seed, against the issue's bound :data:`UNFLAGGED_BOUND`; then
-    the worst over every case."""
+    """Per fault case of the ratio table (not :data:`METHOD_COMPARISONS`): runs refused with an
+    error, mapped and flagged by the fit's warnings (:data:`FLAG_WARNINGS`), mapped unflagged, and
+    the worst unflagged map over the same seed's reference map, with its seed, against the issue's
+    bound :data:`UNFLAGGED_BOUND`; then the worst over every case."""
     lines = ["", "| case | refused | mapped, flagged | mapped, unflagged | worst unflagged / same seed's "
              f"reference (seed) | <= {UNFLAGGED_BOUND:g} |", "|---|---|---|---|---|---|"]
     worst_of_all: tuple[float, str, int] | None = None
