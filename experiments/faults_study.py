@@ -262,7 +262,8 @@ def summary_markdown(rows: list[dict], seeds: Sequence[int], nees_seeds: Sequenc
         ratio = med(case, over=both) / med(ref, over=both)
         req = "reported" if bound is None else f"<= {bound}"
         holds = "" if bound is None else ("yes" if ratio <= bound else "NO")
-        lines.append(f"| {label} | {ratio:.3f} | {req} | {holds} |")
+        shown = f"{ratio:.3f}" if np.isfinite(ratio) else "— (no map: every run refused)"
+        lines.append(f"| {label} | {shown} | {req} | {holds} |")
     lines += _acceptance_table(by, seeds)
     lines += _flag_table(by, seeds)
     flagged = [(case, [r for r in by.get(case, []) if r["status"] == "ok" and r["seed"] in seeds
