@@ -475,9 +475,12 @@ _PRESETS: dict[str, tuple[str, FitConfig]] = {
                          pairs=PairsConfig(closure_distance="segment"))),
     # the recommended method (estimator.auto); hook: switch the DVL calibration (calibration.*) on here
     "auto": ("the splines chosen from the data (least stated map RMS over a mission-scaled grid), "
-             "weights 1/sigma^2 with 2 variance-component passes, covariance sampled (200 draws)",
+             "weights 1/sigma^2 with 2 variance-component passes, covariance sampled (200 draws); "
+             "every DVL ping screened on the ice's inertial velocity and INS position jumps taken out, "
+             "as in robust",
              FitConfig(name="auto", weights=WeightsConfig(scheme="sigma", variance_iterations=2),
-                       uncertainty=UncertaintyConfig(samples=200), auto=AutoConfig(enabled=True))),
+                       uncertainty=UncertaintyConfig(samples=200), auto=AutoConfig(enabled=True),
+                       robust=RobustConfig(pings=True, nav_jumps="remove"))),
 }
 
 

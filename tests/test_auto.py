@@ -47,6 +47,12 @@ def test_the_auto_preset_selects_and_the_other_presets_do_not():
     for name in ("paper", "matched", "full", "baseline", "baseline-icp"):
         assert method_preset(name).auto == AutoConfig()
     assert FitConfig.from_dict(config.to_dict()) == config
+    # auto holds under DVL outliers and INS jumps (issue 21): the ping screen and INS jumps taken out,
+    # as in the robust preset; no robust loss, and the loop's rate on the points, as paper's (the
+    # polyline rate moved auto's clean maps: docs/method.md, "The auto method")
+    assert config.robust.pings and config.robust.nav_jumps == "remove"
+    assert config.pairs.closure_distance == "point" and config.robust.loss == "linear"
+    assert method_preset("paper").robust == type(config.robust)()      # paper keeps no screen
 
 
 # ---- the search over the grid ------------------------------------------------------------------
@@ -263,3 +269,32 @@ def test_the_final_fit_runs_only_the_last_variance_pass_and_gives_the_whole_fit(
     # a final fit that differs from the scored candidate in more than its uncertainty runs whole
     scorer.final_fit(auto.replace(**{"weights.correlated_noise": True}), scored)
     assert calls[-1].weights.variance_iterations == 2
+
+
+def test_the_candidates_are_fitted_on_the_screened_survey(noisy, monkeypatch):
+    """The ping screen runs before the selection: every candidate fit and the final fit see the
+    survey with the outlying pings replaced, and the Estimate carries the screen's flags."""
+    import dataclasses
+
+    from estimator import auto, ping_robust
+    rng = np.random.default_rng(5)
+    dvl = noisy.survey.dvl
+    bad = np.sort(rng.choice(np.arange(50, dvl.t_s.size - 50), size=12, replace=False))
+    vel = np.array(dvl.vel_v_m_s, dtype=np.float64)
+    vel[bad, :2] += rng.choice([-1.0, 1.0], size=(bad.size, 2)) * 0.5    # 0.5 m/s: ≈ 50 σ of 0.01 m/s
+    survey = dataclasses.replace(noisy.survey, dvl=dataclasses.replace(dvl, vel_v_m_s=vel))
+    screened = ping_robust.screen_pings(survey)
+    assert screened.rejected[bad].all()
+    seen = []
+    real = auto.fit_auto
+
+    def spy(survey_, *args):
+        seen.append(survey_)
+        return real(survey_, *args)
+    monkeypatch.setattr(auto, "fit_auto", spy)
+    config = method_preset("auto").replace(**{"auto.min_span_s": 150.0, "uncertainty.samples": 0})
+    est = fit(survey, config)
+    assert len(seen) == 1
+    np.testing.assert_array_equal(seen[0].dvl.vel_v_m_s, screened.survey.dvl.vel_v_m_s)
+    assert not np.array_equal(seen[0].dvl.vel_v_m_s, vel)
+    np.testing.assert_array_equal(est.flags["dvl_ping_rejected"], screened.rejected)
