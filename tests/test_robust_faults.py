@@ -7,6 +7,7 @@ noise 0.01 m/s)."""
 from __future__ import annotations
 
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,7 +16,14 @@ from benchmarks.problems import exact_pairs, make_survey, rigid_rms
 from estimator import fit, method_preset
 from estimator.config import ConfigError, RobustConfig
 from estimator.errors import EstimatorError
-from estimator.fault_checks import JUMP_FLOOR_M, nav_jumps, remove_jumps
+from estimator.fault_checks import (
+    JUMP_FLOOR_M,
+    LOOP_ACROSS_FACTOR,
+    loop_inconsistency,
+    nav_jumps,
+    pair_residuals_across,
+    remove_jumps,
+)
 from estimator.observations import build_observations
 
 SYN = make_survey(nav_error_m=5.0, vel_error_m_s=0.01, dvl_vel_noise_m_s=0.01, seed=3, dvl_rate_hz=2.0)
@@ -87,3 +95,52 @@ def test_a_mission_without_overlap_is_refused_or_flagged():
         fit(shorter.survey, BASE)
     # a closed loop is not flagged (its gap after the fit: 0.01 m)
     assert "loop_inconsistent" not in fit(SYN.survey, BASE).diagnostics
+
+
+def _pairs_map(offset_m: float, along_m: float = 0.0, n_pairs: int = 10):
+    """An Estimate-like map: an early track along x (1 m spacing) and late soundings on it, moved
+    ``offset_m`` across (y) and ``along_m`` along (x); pairs at α = 0.5; σ_loop 0.05 m stated."""
+    early = np.c_[np.arange(40.0), np.zeros(40)]
+    j = np.arange(5, 5 + n_pairs)
+    late = np.c_[j + 0.5 + along_m, np.full(n_pairs, offset_m)]
+    b = np.vstack([early, late])
+    pairs = np.c_[40 + np.arange(n_pairs), j, np.full(n_pairs, 0.5)]
+    return SimpleNamespace(pairs=pairs, sounding_b_m=b, diagnostics={"sigmas": {"sigma_loop_m": 0.05}},
+                           loop_gaps_m=lambda: np.full(n_pairs, abs(offset_m)))
+
+
+def test_the_across_wall_residual_is_the_offset_normal_to_the_early_track():
+    # the along-wall slide (3 m) does not count: pairs found on the DVL-only track constrain only
+    # the normal component (estimator.weights)
+    est = _pairs_map(0.3, along_m=3.0)
+    np.testing.assert_allclose(np.abs(pair_residuals_across(est)), 0.3, rtol=0, atol=1e-12)
+    empty = SimpleNamespace(pairs=np.zeros((0, 3)), sounding_b_m=np.zeros((3, 2)))
+    assert pair_residuals_across(empty).size == 0
+
+
+@pytest.mark.parametrize("factor, flagged", [(0.8, False), (1.2, True)])
+def test_pairs_the_fit_leaves_open_across_the_wall_are_flagged(factor, flagged):
+    # just under / over LOOP_ACROSS_FACTOR × σ_loop (and far under the RMS-gap check's 20 σ)
+    warning = loop_inconsistency(_pairs_map(factor * LOOP_ACROSS_FACTOR * 0.05))
+    assert (warning is not None) is flagged
+    if flagged:
+        assert "cannot close" in warning and "do not trust this map" in warning
+
+
+def test_the_aborted_mission_of_the_faults_study_is_flagged():
+    # reports/faults/hard's own scenario, seed 4, aborted at 85 % (no overlap): the constant-rate
+    # search forces 61 pairs, the fit closes them to a 0.66 m RMS gap (under 20 σ_loop) and maps
+    # 207 m wrong; across the wall at their partners they stay 0.61 m (12 σ) apart. The whole
+    # survey's pairs: 0.04 m (0.8 σ) on seed 9.
+    from icesim import simulate
+    from icesim.scenario import load
+
+    own = load("paper").with_overrides({
+        "iceberg.family": "irregular", "iceberg.perimeter_range_m": [2000.0, 4000.0],
+        "vehicle.standoff_m": 40.0, "vehicle.depth_m": 50.0, "multibeam.enabled": False,
+        "motion.heading_rate_range_deg_h": [5.0, 12.0], "motion.speed_range_m_s": [0.08, 0.12]})
+    config = method_preset("paper")
+    est = fit(simulate(own.with_overrides({"faults.abort_fraction": 0.85}), 4)[0], config)
+    assert est.diagnostics.get("loop_inconsistent") is True
+    assert any("cannot close" in w and "do not trust this map" in w for w in est.diagnostics["warnings"])
+    assert "loop_inconsistent" not in fit(simulate(own, 9)[0], config).diagnostics
