@@ -19,6 +19,7 @@ from estimator.errors import EstimatorError
 from estimator.fault_checks import (
     JUMP_FLOOR_M,
     LOOP_ACROSS_FACTOR,
+    MEDIAN_TO_SIGMA,
     loop_inconsistency,
     nav_jumps,
     pair_residuals_across,
@@ -120,11 +121,23 @@ def test_the_across_wall_residual_is_the_offset_normal_to_the_early_track():
 
 @pytest.mark.parametrize("factor, flagged", [(0.8, False), (1.2, True)])
 def test_pairs_the_fit_leaves_open_across_the_wall_are_flagged(factor, flagged):
-    # just under / over LOOP_ACROSS_FACTOR × σ_loop (and far under the RMS-gap check's 20 σ)
-    warning = loop_inconsistency(_pairs_map(factor * LOOP_ACROSS_FACTOR * 0.05))
+    # a scale (median |r| / 0.674) just under / over LOOP_ACROSS_FACTOR × σ_loop (and far under the
+    # RMS-gap check's 20 σ)
+    warning = loop_inconsistency(_pairs_map(factor * LOOP_ACROSS_FACTOR * 0.05 * MEDIAN_TO_SIGMA))
     assert (warning is not None) is flagged
     if flagged:
         assert "cannot close" in warning and "do not trust this map" in warning
+
+
+def test_a_few_pairs_left_open_do_not_flag_the_map():
+    # 3 of 10 pairs 2 m open across the wall (false pairs the robust loss leaves open; RMS 1.1 m =
+    # 22 σ): the median is that of the 7 closed ones
+    est = _pairs_map(0.0)
+    est.sounding_b_m[40:43, 1] = 2.0
+    est.loop_gaps_m = lambda: np.zeros(10)
+    assert loop_inconsistency(est) is None
+    est.sounding_b_m[40:46, 1] = 2.0        # 6 of 10: flagged
+    assert "cannot close" in loop_inconsistency(est)
 
 
 def test_the_aborted_mission_of_the_faults_study_is_flagged():
