@@ -133,7 +133,12 @@ def test_any_plan_senses_the_mapped_ice_from_the_standoff(bearing, hours, depth,
         plan["depth_m"] = depth
     try:
         survey, truth = simulate_return(sc, SEED, plan, noise_free=True)
-    except ScenarioError as exc:  # only a transit may be refused, by the DVL's reach
+    except ScenarioError as exc:
+        # a transit may be refused by the DVL's reach; a depth track at the mapping depth is no
+        # other depth
+        if track == "depth" and depth == sc.vehicle.depth_m:
+            assert "return.depth_m" in str(exc)
+            return
         assert track == "transit" and "return.length_m" in str(exc)
         return
     # each ensonified point lies on the keel's cut at the vehicle's depth (exact: the DVL casts
