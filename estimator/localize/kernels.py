@@ -68,6 +68,14 @@ def predict_weigh(x, psi, rate, logw, noise, move, lever, sig_pos, dt, rough_psi
 
 
 @numba.njit(cache=True)
+def _outside_ball(x0, x1, sc, ss, centre, r2):
+    """Whether the particle at (x0, x1, s cos ψ, s sin ψ) lies farther than √r2 from the mode's
+    ``centre``."""
+    d0, d1, d2, d3 = x0 - centre[0], x1 - centre[1], sc - centre[2], ss - centre[3]
+    return d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 > r2
+
+
+@numba.njit(cache=True)
 def mode_moments(x, psi, rate, w, centre, radius, scale, p_ins):
     """Weighted moments of the particles within ``radius`` of ``centre`` in (x, y, s cos ψ, s sin ψ):
     mass, mean x (2), cov x (3: xx, xy, yy), Σw sin ψ, Σw cos ψ, mean ψ̇, mean ψ̇², mean o (2) and
@@ -76,11 +84,7 @@ def mode_moments(x, psi, rate, w, centre, radius, scale, p_ins):
     r2 = radius * radius
     for p in range(x.shape[0]):
         c, s = math.cos(psi[p]), math.sin(psi[p])
-        d0 = x[p, 0] - centre[0]
-        d1 = x[p, 1] - centre[1]
-        d2 = scale * c - centre[2]
-        d3 = scale * s - centre[3]
-        if d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 > r2:
+        if _outside_ball(x[p, 0], x[p, 1], scale * c, scale * s, centre, r2):
             continue
         wp = w[p]
         ox = p_ins[0] - (c * x[p, 0] - s * x[p, 1])
@@ -112,11 +116,7 @@ def heading_spread(psi, w, centre, radius, scale, x, mean_psi):
     r2 = radius * radius
     for p in range(x.shape[0]):
         c, s = math.cos(psi[p]), math.sin(psi[p])
-        d0 = x[p, 0] - centre[0]
-        d1 = x[p, 1] - centre[1]
-        d2 = scale * c - centre[2]
-        d3 = scale * s - centre[3]
-        if d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 > r2:
+        if _outside_ball(x[p, 0], x[p, 1], scale * c, scale * s, centre, r2):
             continue
         dp = (psi[p] - mean_psi + math.pi) % (2.0 * math.pi) - math.pi
         acc += w[p] * dp * dp
