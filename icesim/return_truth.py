@@ -15,25 +15,21 @@ writes either.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from estimator.errors import SurveyError
 from estimator.io import (
     AXES,
     CONVENTIONS,
     TIME,
-    EpochCheck,
     Variable,
-    check_format,
     read_netcdf,
-    read_time_variable,
-    read_variable,
     time_units,
 )
+from icesim.survey import read_truth_group
 
 RETURN_TRUTH_FORMAT = "iceberg-auv-return-truth"
 
@@ -162,24 +158,4 @@ def read_return_truth(path: str | Path) -> ReturnTruth:
 
 
 def _from_netcdf(ds: Any, file_size: int) -> ReturnTruth:
-    root = check_format(ds, RETURN_TRUTH_FORMAT, None)
-    if "truth" not in ds.groups:
-        raise SurveyError(f"no group '/truth' (format {RETURN_TRUTH_FORMAT!r})")
-    variables = dict(ds.groups["truth"].variables)
-    epochs = EpochCheck(root)
-    kwargs: dict[str, Any] = {}
-    for f in fields(ReturnTruth):
-        if f.name == "attrs":
-            continue
-        var = _VARS[f.name]
-        if f.name not in variables:
-            raise SurveyError(f"truth.{f.name}: variable '/truth/{f.name}' is missing")
-        label = f"truth.{f.name} (variable '/truth/{f.name}')"
-        if var.units == TIME:
-            kwargs[f.name] = read_time_variable(variables[f.name], label, ndim=len(var.dims),
-                                                file_size=file_size, epochs=epochs)
-        else:
-            kwargs[f.name] = read_variable(variables[f.name], label, ndim=len(var.dims), units=var.units,
-                                           file_size=file_size, as_float=False)
-    attrs = {k: v for k, v in root.items() if k not in ("format", "Conventions")}
-    return ReturnTruth(**kwargs, attrs=attrs)
+    return read_truth_group(ds, file_size, ReturnTruth, _VARS, RETURN_TRUTH_FORMAT, defaults_optional=False)

@@ -207,18 +207,29 @@ def read_truth(path: str | Path) -> Truth:
 
 
 def _truth_from_netcdf(ds: Any, file_size: int) -> Truth:
-    root = check_format(ds, TRUTH_FORMAT, None)
+    return read_truth_group(ds, file_size, Truth, _TRUTH_VARS, TRUTH_FORMAT, defaults_optional=True,
+                            bool_vars=_BOOL_VARS)
+
+
+def read_truth_group(ds: Any, file_size: int, cls: type, table: dict[str, Variable], fmt: str, *,
+                     defaults_optional: bool, bool_vars: frozenset[str] = frozenset()) -> Any:
+    """A truth dataclass ``cls`` read from the ``/truth`` group of the open file ``ds`` (root
+    ``format`` ``fmt``), one variable per field as ``table`` declares it (units, dims; times on the
+    file's epoch), the root attributes in ``attrs``. With ``defaults_optional`` a field with a
+    default may be absent (written before it existed); ``bool_vars`` are read as booleans.
+    SurveyError naming the variable otherwise."""
+    root = check_format(ds, fmt, None)
     if "truth" not in ds.groups:
-        raise SurveyError(f"no group '/truth' (format {TRUTH_FORMAT!r})")
+        raise SurveyError(f"no group '/truth' (format {fmt!r})")
     variables = dict(ds.groups["truth"].variables)
     epochs = EpochCheck(root)
     kwargs: dict[str, Any] = {}
-    for f in fields(Truth):
+    for f in fields(cls):
         if f.name == "attrs":
             continue
-        var = _TRUTH_VARS[f.name]
+        var = table[f.name]
         if f.name not in variables:
-            if f.default_factory is not MISSING:  # written before the field existed
+            if defaults_optional and f.default_factory is not MISSING:  # written before the field existed
                 continue
             raise SurveyError(f"truth.{f.name}: variable '/truth/{f.name}' is missing")
         label = f"truth.{f.name} (variable '/truth/{f.name}')"
@@ -228,6 +239,6 @@ def _truth_from_netcdf(ds: Any, file_size: int) -> Truth:
         else:
             value = read_variable(variables[f.name], label, ndim=len(var.dims), units=var.units,
                                   file_size=file_size, as_float=False)
-        kwargs[f.name] = value.astype(bool) if f.name in _BOOL_VARS else value
+        kwargs[f.name] = value.astype(bool) if f.name in bool_vars else value
     attrs = {k: v for k, v in root.items() if k not in ("format", "Conventions")}
-    return Truth(**kwargs, attrs=attrs)
+    return cls(**kwargs, attrs=attrs)
